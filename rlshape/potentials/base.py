@@ -1,0 +1,424 @@
+"""Shared machinery of the learned shaping potentials Φ(s, a).
+
+* :class:`InputNormalizer` — demo mean/std normalisation of (s, a), clipped to
+  ``±clip`` std (as the thesis's original code did, DESIGN §6). Its statistics are
+  buffers, so they travel with ``state_dict``.
+* :class:`StackedMLP` — K independent copies of an MLP stored as stacked weights
+  ``[K, out, in]`` and evaluated with one batched matmul; this is what lets an
+  ensemble of K members (§4.4.4) train in one pass instead of K.
+* :class:`PotentialBase` — the TensorDictModule contract shared by every potential
+  (``in_keys == ["observation", "action"]``, ``out_keys == ["potential"]``), the
+  unscaled / scaled evaluation, input validation, and the fit loop (held-out split,
+  early stopping on the held-out loss, best-state restore, tqdm, history, freeze).
+
+Training always runs on stacked members (K = 1 for a single potential), so a
+single potential and a batched ensemble go through exactly the same code.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn, Tensor
+from tqdm.auto import tqdm
+
+__all__ = [
+    "InputNormalizer", "PotentialBase", "StackedMLP", "StackedTrainer", "check_demos", "fit_stacked",
+]
+
+_DEFAULT = object()  # sentinel: "use self.scale"
+
+
+def check_demos(
+    demos: TensorDictBase, observation_dim: int, action_dim: int
+) -> tuple[Tensor, Tensor]:
+    """Validate a demonstration TensorDict and return ``(observation, action)``.
+
+    Raises ``ValueError`` naming the problem: not a TensorDict, missing keys, empty,
+    wrong batch rank, wrong feature sizes, non-finite values.
+    """
+    if not isinstance(demos, TensorDictBase):
+        raise ValueError(
+            f"demos must be a TensorDict with keys 'observation' and 'action', "
+            f"got {type(demos).__name__}"
+        )
+    missing = [k for k in ("observation", "action") if k not in demos.keys()]
+    if missing:
+        raise ValueError(f"demos is missing key(s) {missing}; it has {list(demos.keys())}")
+    obs, act = demos.get("observation"), demos.get("action")
+    if obs.ndim != 2 or act.ndim != 2:
+        raise ValueError(
+            "demos must have batch dims [N]: expected 'observation' [N, obs_dim] and "
+            f"'action' [N, act_dim], got {tuple(obs.shape)} and {tuple(act.shape)}"
+        )
+    if obs.shape[0] == 0:
+        raise ValueError("demos is empty (0 state-action pairs)")
+    if obs.shape[0] != act.shape[0]:
+        raise ValueError(
+            f"'observation' has {obs.shape[0]} rows but 'action' has {act.shape[0]}"
+        )
+    _check_sizes(obs, act, observation_dim, action_dim)
+    for key, value in (("observation", obs), ("action", act)):
+        if not value.is_floating_point():
+            raise ValueError(f"demos[{key!r}] must be floating point, got {value.dtype}")
+        if not torch.isfinite(value).all():
+            bad = int((~torch.isfinite(value)).any(-1).sum())
+            raise ValueError(f"demos[{key!r}] contains NaN or inf values ({bad} rows)")
+    return obs, act
+
+
+def _check_sizes(obs: Tensor, act: Tensor, observation_dim: int, action_dim: int) -> None:
+    if obs.ndim == 0 or obs.shape[-1] != observation_dim:
+        raise ValueError(
+            f"observation has feature size {tuple(obs.shape)[-1:]} but the potential "
+            f"expects observation_dim={observation_dim} (shape {tuple(obs.shape)})"
+        )
+    if act.ndim == 0 or act.shape[-1] != action_dim:
+        raise ValueError(
+            f"action has feature size {tuple(act.shape)[-1:]} but the potential "
+            f"expects action_dim={action_dim} (shape {tuple(act.shape)})"
+        )
+
+
+class InputNormalizer(nn.Module):
+    """x = concat(clip((s − μ_s)/σ_s), clip((a − μ_a)/σ_a)), clip at ``±clip``.
+
+    Statistics come from the demos (:meth:`fit`); a feature with (near) zero spread
+    in the demos gets σ = 1 so it is centred but not blown up. Clipping keeps every
+    downstream network inside a bounded box, which is what makes Φ finite for any
+    finite or infinite input (NaN stays NaN).
+    """
+
+    def __init__(self, observation_dim: int, action_dim: int, clip: float = 5.0) -> None:
+        super().__init__()
+        self.clip = float(clip)
+        self.register_buffer("obs_loc", torch.zeros(observation_dim))
+        self.register_buffer("obs_scale", torch.ones(observation_dim))
+        self.register_buffer("act_loc", torch.zeros(action_dim))
+        self.register_buffer("act_scale", torch.ones(action_dim))
+        self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
+
+    @torch.no_grad()
+    def fit(self, obs: Tensor, act: Tensor) -> None:
+        for x, loc, scale in ((obs, self.obs_loc, self.obs_scale), (act, self.act_loc, self.act_scale)):
+            x = x.to(loc.dtype)
+            std = x.std(0, unbiased=False) if x.shape[0] > 1 else torch.zeros_like(loc)
+            loc.copy_(x.mean(0))
+            scale.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
+        self.fitted.fill_(True)
+
+    def forward(self, obs: Tensor, act: Tensor) -> Tensor:
+        obs = ((obs - self.obs_loc) / self.obs_scale).clamp(-self.clip, self.clip)
+        act = ((act - self.act_loc) / self.act_scale).clamp(-self.clip, self.clip)
+        return torch.cat([obs, act], -1)
+
+    def log_abs_det(self) -> Tensor:
+        """log|det ∂x/∂(s,a)| = −Σ log σ (inside the clip box)."""
+        return -(self.obs_scale.log().sum() + self.act_scale.log().sum())
+
+
+class StackedMLP(nn.Module):
+    """K independent MLPs with stacked weights, evaluated as ``x [K, B, in] → [K, B, out]``.
+
+    Built from K ``nn.Sequential`` stacks of ``nn.Linear`` (or zuko ``MaskedLinear``,
+    whose ``mask`` buffer is kept) and parameter-free activations; :meth:`write_back`
+    copies the trained weights into the original modules. Because the members'
+    parameters are disjoint slices and Adam is element-wise, one optimiser over the
+    stacked tensors trains the K members exactly as K separate optimisers would.
+    """
+
+    def __init__(self, members: Sequence[nn.Sequential]) -> None:
+        super().__init__()
+        first = members[0]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        self.masks: list[Tensor | None] = []
+        self.layers: list[tuple[str, Any]] = []
+        for i, layer in enumerate(first):
+            if isinstance(layer, nn.Linear):
+                w = torch.stack([m[i].weight.detach() for m in members]).clone()
+                b = torch.stack([m[i].bias.detach() for m in members]).clone()
+                self.weights.append(nn.Parameter(w))
+                self.biases.append(nn.Parameter(b))
+                self.masks.append(getattr(layer, "mask", None))
+                self.layers.append(("linear", len(self.weights) - 1))
+            elif not any(True for _ in layer.parameters()):
+                self.layers.append(("act", layer))
+            else:
+                raise TypeError(f"StackedMLP cannot stack layer {layer!r}")
+
+    def forward(self, x: Tensor) -> Tensor:
+        for kind, item in self.layers:
+            if kind == "act":
+                x = item(x)
+                continue
+            w, mask = self.weights[item], self.masks[item]
+            if mask is not None:
+                w = w * mask
+            x = torch.baddbmm(self.biases[item].unsqueeze(1), x, w.transpose(1, 2))
+        return x
+
+    @torch.no_grad()
+    def write_back(self, members: Sequence[nn.Sequential]) -> None:
+        j = 0
+        for i, layer in enumerate(members[0]):
+            if isinstance(layer, nn.Linear):
+                for k, m in enumerate(members):
+                    m[i].weight.copy_(self.weights[j][k])
+                    m[i].bias.copy_(self.biases[j][k])
+                j += 1
+
+
+class StackedTrainer:
+    """Owns the stacked parameters of K members during :func:`fit_stacked`.
+
+    Subclasses set ``self.params`` (tensors with leading dim K) and implement
+    ``step(x [K, B, D], gen) -> dict[str, Tensor[K]]`` (must contain "train_loss"),
+    ``val_loss(x [N, D], gen) -> Tensor[K]`` and ``write_back()``.
+    """
+
+    params: list[Tensor]
+
+    def snapshot(self) -> list[Tensor]:
+        return [p.detach().clone() for p in self.params]
+
+    @torch.no_grad()
+    def update_snapshot(self, state: list[Tensor], mask: Tensor) -> None:
+        for saved, p in zip(state, self.params):
+            saved[mask] = p.detach()[mask]
+
+    @torch.no_grad()
+    def restore(self, state: list[Tensor]) -> None:
+        for saved, p in zip(state, self.params):
+            p.copy_(saved)
+
+
+class PotentialBase(TensorDictModuleBase):
+    """Common base of learned potentials Φ(s, a) (DESIGN §3).
+
+    Evaluation:
+
+    * ``potential(obs, act)`` → ``self.scale · raw(obs, act)``, shape ``[*batch, 1]``;
+    * ``potential(obs, act, scale=k_t)`` → ``k_t · raw`` (float or broadcastable tensor),
+      for a time-varying scale (§4.4.5);
+    * ``potential(obs, act, scale=None)`` ≡ ``raw(obs, act)``: the unscaled value (k = 1);
+    * calling the module on a TensorDict writes ``"potential"`` (scaled by ``self.scale``).
+
+    ``scale`` is a plain attribute: it may be changed at any time, also after fitting.
+    Batch dims of observation and action broadcast against each other; any batch shape
+    (including ``[]``) is accepted. Calling an unfitted potential issues a
+    ``UserWarning`` (once) and uses identity normalisation.
+
+    Subclasses implement ``_raw(x)`` on normalised inputs ``x [..., obs_dim+act_dim]``
+    (returning ``[..., 1]``) and the stacked training hooks used by :meth:`fit`.
+    """
+
+    in_keys = ["observation", "action"]
+    out_keys = ["potential"]
+    #: default fit arguments; subclasses override
+    _fit_defaults: dict[str, Any] = dict(
+        epochs=500, batch_size=128, lr=1e-3, val_fraction=0.2, patience=20
+    )
+
+    def __init__(
+        self, observation_dim: int, action_dim: int, *, scale: float = 1.0, clip: float = 5.0
+    ) -> None:
+        super().__init__()
+        if observation_dim < 1 or action_dim < 1:
+            raise ValueError(
+                f"observation_dim and action_dim must be >= 1, got {observation_dim}, {action_dim}"
+            )
+        self.observation_dim = int(observation_dim)
+        self.action_dim = int(action_dim)
+        self.scale = scale
+        self.normalizer = InputNormalizer(observation_dim, action_dim, clip)
+        self.history: dict[str, list] | None = None
+        self._warned_unfitted = False
+
+    @property
+    def input_dim(self) -> int:
+        return self.observation_dim + self.action_dim
+
+    @property
+    def is_fitted(self) -> bool:
+        return bool(self.normalizer.fitted)
+
+    # ------------------------------------------------------------------ evaluation
+    def _raw(self, x: Tensor) -> Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def raw(self, observation: Tensor, action: Tensor) -> Tensor:
+        """Unscaled potential Φ/k, shape ``[*batch, 1]``, differentiable in the inputs."""
+        _check_sizes(observation, action, self.observation_dim, self.action_dim)
+        if not self.is_fitted and not self._warned_unfitted:
+            warnings.warn(
+                f"{type(self).__name__} is evaluated before .fit(demos): its output is "
+                "an untrained network's", UserWarning, stacklevel=3,
+            )
+            self._warned_unfitted = True
+        batch = torch.broadcast_shapes(observation.shape[:-1], action.shape[:-1])
+        dtype = self.normalizer.obs_loc.dtype
+        observation = observation.to(dtype).expand(*batch, self.observation_dim)
+        action = action.to(dtype).expand(*batch, self.action_dim)
+        x = self.normalizer(observation, action).reshape(-1, self.input_dim)
+        return self._raw(x).reshape(*batch, 1)
+
+    def potential(self, observation: Tensor, action: Tensor, scale: Any = _DEFAULT) -> Tensor:
+        """Φ(s, a) = k · raw(s, a); ``scale`` defaults to ``self.scale``, ``None`` means 1."""
+        out = self.raw(observation, action)
+        k = self.scale if scale is _DEFAULT else scale
+        return out if k is None else out * k
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        for key in self.in_keys:
+            if key not in tensordict.keys():
+                raise ValueError(f"input TensorDict is missing key {key!r}")
+        value = self.potential(tensordict.get("observation"), tensordict.get("action"))
+        tensordict.set("potential", value)
+        return tensordict
+
+    def freeze(self) -> "PotentialBase":
+        """Make every parameter non-trainable and switch to eval mode."""
+        self.requires_grad_(False)
+        return self.eval()
+
+    # -------------------------------------------------------------------- training
+    # Stacked hooks (members are instances of the same class and configuration).
+    @classmethod
+    def _make_trainer(cls, members: Sequence["PotentialBase"], lr: float) -> Any:
+        raise NotImplementedError
+
+    def _after_fit(self, x: Tensor) -> None:
+        """Called on the full normalised demos once the weights are final."""
+
+    def fit(
+        self,
+        demos: TensorDictBase,
+        *,
+        epochs: int | None = None,
+        batch_size: int | None = None,
+        lr: float | None = None,
+        val_fraction: float | None = None,
+        patience: int | None | object = _DEFAULT,
+        progress: bool = True,
+        seed: int = 0,
+    ) -> dict[str, list]:
+        """Fit on ``demos`` (TensorDict ``[N]`` with "observation", "action").
+
+        An epoch is one pass over the training split (at least one mini-batch).
+        ``val_fraction`` of the pairs is held out; if ``patience`` is not None,
+        training stops once the held-out loss has not improved for ``patience``
+        epochs and the best weights are restored. Returns (and stores in
+        ``self.history``) a dict of per-epoch lists; the potential is left frozen
+        (``requires_grad=False``, eval mode).
+        """
+        return fit_stacked(
+            [self], demos, epochs=epochs, batch_size=batch_size, lr=lr,
+            val_fraction=val_fraction, patience=patience, progress=progress, seed=seed,
+        )[0]
+
+
+def fit_stacked(
+    members: Sequence[PotentialBase],
+    demos: TensorDictBase,
+    *,
+    epochs: int | None = None,
+    batch_size: int | None = None,
+    lr: float | None = None,
+    val_fraction: float | None = None,
+    patience: int | None | object = _DEFAULT,
+    progress: bool = True,
+    seed: int = 0,
+) -> list[dict[str, list]]:
+    """Train K same-configuration potentials together (one batched network).
+
+    Each member gets its own mini-batch order and noise; the held-out split is shared.
+    Early stopping and best-state restore are per member. Returns one history per member.
+    """
+    cls = type(members[0])
+    d = cls._fit_defaults
+    epochs = d["epochs"] if epochs is None else int(epochs)
+    batch_size = d["batch_size"] if batch_size is None else int(batch_size)
+    lr = d["lr"] if lr is None else float(lr)
+    val_fraction = d["val_fraction"] if val_fraction is None else float(val_fraction)
+    patience = d["patience"] if patience is _DEFAULT else patience
+    if epochs < 1 or batch_size < 1:
+        raise ValueError(f"epochs and batch_size must be >= 1, got {epochs}, {batch_size}")
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
+    obs, act = check_demos(demos, members[0].observation_dim, members[0].action_dim)
+    for m in members:
+        m.normalizer.fit(obs, act)
+    x_all = members[0].normalizer(obs.to(members[0].normalizer.obs_loc.dtype), act)
+    n = x_all.shape[0]
+    gen = torch.Generator().manual_seed(seed)
+    perm = torch.randperm(n, generator=gen)
+    n_val = int(round(val_fraction * n))
+    if val_fraction > 0 and n >= 2:
+        n_val = min(max(n_val, 1), n - 1)
+    else:
+        n_val = 0
+    x_val, x_train = x_all[perm[:n_val]], x_all[perm[n_val:]]
+    k_members, n_train = len(members), x_train.shape[0]
+    bs = min(batch_size, n_train)
+    steps = max(getattr(members[0], "_min_steps_per_epoch", 1), n_train // bs)
+    reps = -(-steps * bs // n_train)  # permutations needed to cover `steps` batches
+
+    for m in members:
+        m.train()
+    trainer = cls._make_trainer(members, lr)
+    histories: list[dict[str, list]] = [dict(epoch=[], train_loss=[], val_loss=[]) for _ in members]
+    best = torch.full((k_members,), math.inf)
+    best_state = trainer.snapshot()
+    since_best = torch.zeros(k_members, dtype=torch.long)
+    active = torch.ones(k_members, dtype=torch.bool)
+    bar = tqdm(range(epochs), desc=f"fit {cls.__name__}" + (f" x{k_members}" if k_members > 1 else ""),
+               disable=not progress, leave=False)
+    for epoch in bar:
+        order = torch.stack([
+            torch.cat([torch.randperm(n_train, generator=gen) for _ in range(reps)])
+            for _ in members
+        ])
+        sums: dict[str, Tensor] = {}
+        for s in range(steps):
+            idx = order[:, s * bs:(s + 1) * bs]
+            stats = trainer.step(x_train[idx], gen)
+            for key, v in stats.items():
+                sums[key] = sums.get(key, 0.0) + v.detach()
+        val = trainer.val_loss(x_val, gen) if n_val else sums["train_loss"] / steps
+        for k in range(k_members):
+            if not active[k]:
+                continue
+            h = histories[k]
+            h["epoch"].append(epoch)
+            for key, v in sums.items():
+                h.setdefault(key, []).append(float(v[k] / steps))
+            h["val_loss"].append(float(val[k]))
+        threshold = torch.where(
+            torch.isfinite(best), best - 1e-4 * best.abs().clamp_min(1.0), best
+        )
+        improved = (val.detach() < threshold) & active
+        if improved.any():
+            best = torch.where(improved, val.detach(), best)
+            trainer.update_snapshot(best_state, improved)
+        since_best = torch.where(improved, 0, since_best + 1)
+        if patience is not None:
+            active &= since_best <= int(patience)
+        bar.set_postfix(train=f"{float(sums['train_loss'].mean() / steps):.3g}",
+                        val=f"{float(val.mean()):.3g}")
+        if not active.any():
+            break
+    bar.close()
+    if patience is not None:
+        trainer.restore(best_state)
+    trainer.write_back()
+    for m, h in zip(members, histories):
+        with torch.no_grad():
+            m._after_fit(x_all)
+        m.history = h
+        m.freeze()
+    return histories

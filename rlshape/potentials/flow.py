@@ -1,0 +1,147 @@
+"""Normalizing-flow shaping potential (thesis §3.3, §4.2.1).
+
+Φ^NF(s, a) = k · log(p_ψ(s, a) + b)                                   (eq 4.1)
+
+p_ψ is a masked autoregressive flow (zuko ``MAF``; eq 3.25–3.27) over the
+*normalised* input x = concat((s − μ_s)/σ_s, (a − μ_a)/σ_a), clipped to ±5 std
+(see :class:`~rlshape.potentials.base.InputNormalizer`). **The density p is the
+density of x in that normalised space**; it differs from the density in the raw
+(s, a) space by the constant Jacobian factor Π σ (``normalizer.log_abs_det()``)
+inside the clip box, i.e. Φ is shifted by a constant only through b's relative size.
+log(p + b) is computed as ``logaddexp(log p, log b)``, which is finite for every
+(finite or infinite) input because x is clipped and b > 0.
+
+Training minimises (eq 3.28–3.30) the mean over demo pairs of
+
+    −log p_ψ(x) + η · ‖∇_x log p_ψ(x)‖²
+
+(per-sample means, so η does not depend on the batch size), with Adam.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from typing import Sequence
+
+import torch
+import zuko
+from torch import Tensor
+
+from .base import PotentialBase, StackedMLP, StackedTrainer
+
+__all__ = ["FlowPotential"]
+
+
+class FlowPotential(PotentialBase):
+    """Shaping potential Φ = k · log(p_ψ(s, a) + b) from a MAF density (eq 4.1).
+
+    Args:
+        observation_dim: size of the observation vector s.
+        action_dim: size of the action vector a.
+
+    Keyword Args:
+        scale: k in eq 4.1 (settable later through ``.scale``). Default 1.0.
+        offset: b > 0 in eq 4.1, added to the normalised-space density. Default
+            e⁻⁵ (the thesis's original code), so Φ ≥ −5k.
+        num_transforms: number of MAF bijectors (Appendix A: 4).
+        hidden_features: hidden sizes of each bijector's MADE (Appendix A: [256, 256]).
+        grad_penalty: η^NF, weight of the mean squared input-gradient norm of
+            log p (eq 3.29–3.30). Larger η gives a smoother, wider potential.
+        clip: inputs are clipped at ±clip std after normalisation.
+
+    ``fit`` defaults: 500 epochs (an epoch is one pass over the training split),
+    batch 128, **lr 1e-3** (Appendix A uses 1e-4 with 10 000 epochs; 1e-3 reaches
+    the same plateau in a few hundred steps, so small demo sets fit in seconds),
+    20 % held out, patience 20.
+
+    Examples:
+        >>> from rlshape.envs import expert_demos
+        >>> demos = expert_demos("reach2d", 5)
+        >>> phi = FlowPotential(2, 2, scale=1.0)
+        >>> history = phi.fit(demos, progress=False)
+        >>> phi(demos[:3])["potential"].shape
+        torch.Size([3, 1])
+    """
+
+    _fit_defaults = dict(epochs=500, batch_size=128, lr=1e-3, val_fraction=0.2, patience=20)
+
+    def __init__(
+        self,
+        observation_dim: int,
+        action_dim: int,
+        *,
+        scale: float = 1.0,
+        offset: float = math.exp(-5.0),
+        num_transforms: int = 4,
+        hidden_features: Sequence[int] = (256, 256),
+        grad_penalty: float = 1.0,
+        clip: float = 5.0,
+    ) -> None:
+        super().__init__(observation_dim, action_dim, scale=scale, clip=clip)
+        if not offset > 0:
+            raise ValueError(f"offset b must be > 0 so that Φ stays finite, got {offset}")
+        if grad_penalty < 0:
+            raise ValueError(f"grad_penalty must be >= 0, got {grad_penalty}")
+        self.offset = float(offset)
+        self.grad_penalty = float(grad_penalty)
+        self.flow = zuko.flows.MAF(
+            self.input_dim, transforms=int(num_transforms),
+            hidden_features=tuple(int(h) for h in hidden_features),
+        )
+
+    def log_prob(self, observation: Tensor, action: Tensor) -> Tensor:
+        """log p_ψ of the normalised (s, a), shape ``[*batch]`` (may be very negative)."""
+        batch = torch.broadcast_shapes(observation.shape[:-1], action.shape[:-1])
+        x = self.normalizer(observation.expand(*batch, -1), action.expand(*batch, -1))
+        return self.flow().log_prob(x)
+
+    def _raw(self, x: Tensor) -> Tensor:
+        log_p = self.flow().log_prob(x)
+        log_b = torch.full_like(log_p, math.log(self.offset))
+        return torch.logaddexp(log_p, log_b).unsqueeze(-1)
+
+    @classmethod
+    def _make_trainer(cls, members: Sequence["FlowPotential"], lr: float) -> "_FlowTrainer":
+        return _FlowTrainer(members, lr)
+
+
+class _FlowTrainer(StackedTrainer):
+    """K MAFs trained as one: zuko's transforms with stacked (bmm) hyper-networks."""
+
+    def __init__(self, members: Sequence[FlowPotential], lr: float) -> None:
+        self.members = list(members)
+        self.eta = members[0].grad_penalty
+        self.flow = copy.deepcopy(members[0].flow)
+        for i, t in enumerate(self.flow.transform.transforms):
+            t.hyper = StackedMLP([m.flow.transform.transforms[i].hyper for m in members])
+        self.params = list(self.flow.parameters())
+        self.optim = torch.optim.Adam(self.params, lr=lr)
+
+    def _losses(self, x: Tensor, create_graph: bool) -> dict[str, Tensor]:
+        x = x.detach().requires_grad_(self.eta > 0)
+        log_p = self.flow().log_prob(x)  # [K, B]
+        nll = -log_p.mean(-1)
+        out = {"nll": nll}
+        if self.eta > 0:
+            (g,) = torch.autograd.grad(log_p.sum(), x, create_graph=create_graph)
+            out["grad_penalty"] = g.pow(2).sum(-1).mean(-1)
+            out["train_loss"] = nll + self.eta * out["grad_penalty"]
+        else:
+            out["train_loss"] = nll
+        return out
+
+    def step(self, x: Tensor, gen: torch.Generator) -> dict[str, Tensor]:
+        losses = self._losses(x, create_graph=True)
+        self.optim.zero_grad(set_to_none=True)
+        losses["train_loss"].sum().backward()
+        self.optim.step()
+        return {k: v.detach() for k, v in losses.items()}
+
+    def val_loss(self, x: Tensor, gen: torch.Generator) -> Tensor:
+        with torch.enable_grad():
+            x = x.expand(len(self.members), *x.shape)
+            return self._losses(x, create_graph=False)["train_loss"].detach()
+
+    def write_back(self) -> None:
+        for i, t in enumerate(self.flow.transform.transforms):
+            t.hyper.write_back([m.flow.transform.transforms[i].hyper for m in self.members])
