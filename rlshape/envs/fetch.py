@@ -1,0 +1,154 @@
+"""Gym-PickAndPlace (thesis Table 5.1, short horizon): ``FetchPickAndPlace-v4``.
+
+The thesis's 25-d state with a *fixed goal on the table*:
+
+* after every reset the goal is overwritten with :data:`GOAL` — the table point
+  right under the gripper's initial position, ``(1.3419, 0.7491, 0.4247)``
+  (``initial_gripper_xpos[:2]`` and the object's resting height). Fetch spawns
+  the object at least 0.1 m (in xy) from that point, so no episode starts inside
+  the goal set. The env's own ``compute_reward``/``is_success`` then use the fixed
+  goal (``‖object − GOAL‖ < 0.05 m``, the env's ``distance_threshold``);
+* the observation is only the dict's 25-d ``"observation"`` entry (gripper pos,
+  object pos, relative pos, finger widths, object rotation, object linear and
+  angular velocity, gripper linear velocity, finger velocities); the goal is a
+  constant, so it is not appended (pass ``append_goal=True`` for a 28-d one);
+* horizon 40 (``StepCounter``; the gym ``TimeLimit`` of 50 is never reached);
+* reward ``is_success − 1`` in {−1, 0}; ``("next", "is_success")`` bool.
+
+The scripted expert (:func:`expert_action`) approaches above the object, descends,
+closes the fingers, then carries the object to the goal; its sub-optimal variant
+moves at half speed and carries the object through a high waypoint
+(exaggerated lift).
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import gymnasium_robotics
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+from rlshape.envs._rollout import collect_demos
+from rlshape.envs.gym_utils import SelectObservation, add_action_noise, wrap_gym
+
+gym.register_envs(gymnasium_robotics)
+
+ENV_ID = "FetchPickAndPlace-v4"
+HORIZON = 40
+GOAL = (1.34193525, 0.74910105, 0.42469975)
+OBS_DIM = 25
+
+
+class FixedGoalWrapper(gym.Wrapper):
+    """After each reset, overwrite the Fetch env's sampled goal with ``goal``."""
+
+    def __init__(self, env: gym.Env, goal=GOAL) -> None:
+        super().__init__(env)
+        self.goal = np.asarray(goal, dtype=np.float64)
+
+    def reset(self, **kwargs):
+        _, info = self.env.reset(**kwargs)
+        base = self.env.unwrapped
+        base.goal = self.goal.copy()
+        return base._get_obs(), info
+
+
+def make(
+    *,
+    horizon: int = HORIZON,
+    goal=GOAL,
+    append_goal: bool = False,
+    seed: int | None = None,
+    device: torch.device | str = "cpu",
+):
+    """FetchPickAndPlace with a fixed on-table goal as a sparse TorchRL env."""
+    gym_env = gym.make(ENV_ID, disable_env_checker=True)
+    gym_env = FixedGoalWrapper(gym_env, goal)
+    if append_goal:
+        gym_env = gym.wrappers.FlattenObservation(
+            gym.wrappers.FilterObservation(gym_env, ["observation", "desired_goal"])
+        )
+        gym_env = SelectObservation(gym_env)
+    else:
+        gym_env = SelectObservation(gym_env, key="observation")
+    return wrap_gym(gym_env, horizon=horizon, success_info_key="is_success",
+                    device=device, seed=seed)
+
+
+def expert_action(obs: np.ndarray, quality: str = "optimal", goal=GOAL) -> np.ndarray:
+    """Scripted pick-and-place action from the 25-d observation (stateless).
+
+    Phases, decided from the observation alone: (1) move above the object with
+    open fingers; (2) descend onto it; (3) close the fingers; (4) carry it to
+    ``goal`` (the sub-optimal expert first lifts it 0.2 m above the goal).
+    """
+    grip, obj = obs[0:3], obj_pos(obs)
+    fingers = obs[9] + obs[10]
+    goal = np.asarray(goal)
+    gain = 1.0 if quality == "optimal" else 0.5
+    rel = obj - grip
+    action = np.zeros(4)
+    holding = np.linalg.norm(rel[:2]) < 0.02 and abs(rel[2]) < 0.02 and fingers < 0.06
+    if holding:
+        target = goal.copy()
+        if quality == "suboptimal" and np.linalg.norm((goal - obj)[:2]) > 0.02:
+            target[2] = goal[2] + 0.2
+        elif np.linalg.norm((goal - obj)[:2]) > 0.04:
+            target[2] = max(goal[2], obj[2]) + 0.03
+        delta = target - obj
+        action[3] = -1.0
+    elif np.linalg.norm(rel[:2]) > 0.01:
+        delta = obj + np.array([0.0, 0.0, 0.05 if quality == "optimal" else 0.12]) - grip
+        action[3] = 1.0
+    elif abs(rel[2]) > 0.01:
+        delta = rel
+        action[3] = 1.0
+    else:  # around the object: close the fingers
+        delta = rel
+        action[3] = -1.0
+    action[:3] = gain * delta / 0.05
+    return np.clip(action, -1.0, 1.0)
+
+
+def obj_pos(obs: np.ndarray) -> np.ndarray:
+    return obs[3:6]
+
+
+def expert_demos(
+    num_episodes: int,
+    *,
+    quality: str = "optimal",
+    noise: float = 0.0,
+    obs_noise: float = 0.0,
+    seed: int = 0,
+    horizon: int = HORIZON,
+    only_success: bool = True,
+    return_success_rate: bool = False,
+    progress=None,
+):
+    """Demonstrations of the scripted pick-and-place expert (:func:`expert_action`).
+
+    ``noise``/``obs_noise``: std of Gaussian noise on the actions / on the
+    expert's inputs (thesis §5.3). ``progress``: optional callable invoked at
+    the start of every attempted episode.
+    """
+    env = make(horizon=horizon, seed=seed)
+    rng = np.random.default_rng(seed)
+
+    def policy(td: TensorDictBase) -> TensorDictBase:
+        if progress is not None and int(td["step_count"].reshape(-1)[0]) == 0:
+            progress()
+        o = td["observation"].numpy().astype(np.float64)
+        if obs_noise > 0:
+            o = o + rng.normal(0.0, obs_noise, size=o.shape)
+        action = torch.as_tensor(expert_action(o, quality), dtype=torch.float32)
+        return td.set("action", add_action_noise(action, noise, rng))
+
+    demos, rate = collect_demos(
+        env, policy, num_episodes, max_steps=horizon, only_success=only_success
+    )
+    env.close()
+    return (demos, rate) if return_success_rate else demos
+
+
+__all__ = ["make", "expert_demos", "expert_action", "GOAL", "HORIZON", "OBS_DIM"]

@@ -1,0 +1,150 @@
+"""Shared helpers that turn gymnasium robotics envs into the project's sparse tasks.
+
+Every robotics task is built the same way::
+
+    gym env  ->  (gym-level observation selection, float32)  ->  GymWrapper
+             ->  SuccessInfoReader  (info["success"/"is_success"] -> "is_success")
+             ->  StepCounter(horizon)  (truncation, TorchRL transform)
+             ->  SparseSuccessReward   (reward = is_success - 1, TorchRL transform)
+
+so ``("next", "reward")`` is in {-1, 0} (float32, ``[*B, 1]``) and
+``("next", "is_success")`` is a bool ``[*B, 1]`` observation entry.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import Compose, StepCounter, TransformedEnv
+from torchrl.envs.gym_like import BaseInfoDictReader
+from torchrl.envs.libs.gym import GymWrapper
+from torchrl.envs.transforms import Transform
+
+SUCCESS_KEY = "is_success"
+
+
+class SuccessInfoReader(BaseInfoDictReader):
+    """Read ``info[info_key]`` into a bool ``"is_success"`` entry of shape ``[1]``.
+
+    Why not :class:`torchrl.envs.default_info_dict_reader`: it calls ``val.dtype``
+    on every value, and MetaWorld's infos are plain Python floats (``0.0``/``1.0``),
+    so the stock reader raises ``AttributeError``. This reader accepts Python
+    floats/bools, numpy scalars and 0-d/1-element arrays, and writes ``False``
+    when the key is missing (e.g. the empty info dict returned by ``reset``).
+    """
+
+    def __init__(self, info_key: str = "success", out_key: str = SUCCESS_KEY) -> None:
+        self.info_key = info_key
+        self.out_key = out_key
+        self._info_spec = Composite(
+            {out_key: Bounded(False, True, (1,), dtype=torch.bool)}, shape=()
+        )
+
+    def __call__(self, info_dict: dict[str, Any], tensordict: TensorDictBase) -> TensorDictBase:
+        val = info_dict.get(self.info_key, 0.0) if isinstance(info_dict, dict) else 0.0
+        success = bool(float(np.asarray(val, dtype=np.float64).reshape(-1)[0]) > 0.5)
+        tensordict.set(self.out_key, torch.tensor([success], dtype=torch.bool))
+        return tensordict
+
+    @property
+    def info_spec(self) -> Composite:
+        return self._info_spec
+
+
+class SparseSuccessReward(Transform):
+    """Replace the env's reward with ``is_success - 1`` (thesis §5.2: r = -1 outside G).
+
+    Reads ``success_key`` from the *next* tensordict and writes a float32
+    ``"reward"`` of shape ``[*B, 1]`` in {-1, 0}.
+    """
+
+    def __init__(self, success_key: str = SUCCESS_KEY, reward_key: str = "reward") -> None:
+        super().__init__(in_keys=[success_key], out_keys=[reward_key])
+        self.success_key, self.reward_key = success_key, reward_key
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        success = next_tensordict.get(self.success_key)
+        next_tensordict.set(self.reward_key, success.to(torch.float32) - 1.0)
+        return next_tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:  # pragma: no cover
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return tensordict_reset
+
+    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
+        parent = self.parent
+        shape = (*parent.batch_size, 1) if parent is not None else (1,)
+        device = parent.device if parent is not None else None
+        reward_spec[self.reward_key] = Bounded(
+            -1.0, 0.0, shape, dtype=torch.float32, device=device
+        )
+        return reward_spec
+
+
+class SelectObservation(gym.ObservationWrapper):
+    """Gym-level observation selection: ``obs[key]`` (dict obs) then ``[..., indices]``.
+
+    The result is float32 with an unbounded ``Box`` space (MetaWorld's own obs
+    bounds are violated by its observations, which would trip spec checks).
+    """
+
+    def __init__(self, env: gym.Env, *, key: str | None = None,
+                 indices: Sequence[int] | None = None) -> None:
+        super().__init__(env)
+        self.key = key
+        self.indices = None if indices is None else np.asarray(indices, dtype=np.int64)
+        space = env.observation_space[key] if key is not None else env.observation_space
+        dim = space.shape[-1] if self.indices is None else len(self.indices)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), dtype=np.float32)
+
+    def observation(self, observation):
+        if self.key is not None:
+            observation = observation[self.key]
+        observation = np.asarray(observation)
+        if self.indices is not None:
+            observation = observation[..., self.indices]
+        return observation.astype(np.float32)
+
+
+def wrap_gym(
+    gym_env: gym.Env,
+    *,
+    horizon: int,
+    success_info_key: str,
+    device: torch.device | str = "cpu",
+    seed: int | None = None,
+) -> TransformedEnv:
+    """Wrap a (float32-observation) gym env into the project's sparse TorchRL task."""
+    env = GymWrapper(gym_env, device=device)
+    env.set_info_dict_reader(SuccessInfoReader(success_info_key))
+    env = TransformedEnv(env, Compose(StepCounter(max_steps=horizon), SparseSuccessReward()))
+    if seed is not None:
+        env.set_seed(seed)
+    return env
+
+
+def add_action_noise(action: torch.Tensor, noise: float, generator: np.random.Generator | None,
+                     low: float = -1.0, high: float = 1.0) -> torch.Tensor:
+    """Gaussian actuation noise (thesis §5.3), clipped back into the action box."""
+    if noise > 0:
+        rng = generator if generator is not None else np.random.default_rng()
+        action = action + torch.as_tensor(
+            rng.normal(0.0, noise, size=tuple(action.shape)), dtype=action.dtype
+        )
+    return action.clamp(low, high)
+
+
+__all__ = [
+    "SUCCESS_KEY",
+    "SuccessInfoReader",
+    "SparseSuccessReward",
+    "SelectObservation",
+    "wrap_gym",
+    "add_action_noise",
+]
