@@ -1,6 +1,29 @@
-"""Learned shaping potentials Φ(s, a) (thesis §4.2, §4.4.4) and their diagnostics (§5.4)."""
+"""Learned shaping potentials Φ(s, a) (thesis §4.2, §4.4.4) and their diagnostics (§5.4).
+
+* :class:`FlowPotential` — Φ = k·log(p_ψ(s,a) + b), p_ψ a MAF (eq 4.1).
+* :class:`GANPotential` — Φ = k·(D_ψ(s,a) − b), D_ψ a WGAN-GP critic (eq 4.2).
+* :class:`EnsemblePotential` — mean of K potentials, trainable batched (§4.4.4).
+* :func:`potential_vs_noise` / :func:`plot_potential_vs_noise` — the Φ–σ² curve (§5.4);
+  :func:`plot_potential_heatmap` — Φ over a 2-D state plane (fig 5.2).
+
+All potentials are TensorDictModules with ``in_keys == ["observation", "action"]`` and
+``out_keys == ["potential"]``; ``potential(obs, act)`` is the scaled value,
+``potential(obs, act, scale=None)`` / ``raw(obs, act)`` the unscaled one.
+"""
 from .base import InputNormalizer, PotentialBase
+from .diagnostics import NoiseCurve, plot_potential_heatmap, plot_potential_vs_noise, potential_vs_noise
+from .ensemble import EnsemblePotential
 from .flow import FlowPotential
 from .gan import GANPotential
 
-__all__ = ["FlowPotential", "GANPotential", "InputNormalizer", "PotentialBase"]
+__all__ = [
+    "EnsemblePotential",
+    "FlowPotential",
+    "GANPotential",
+    "InputNormalizer",
+    "NoiseCurve",
+    "PotentialBase",
+    "plot_potential_heatmap",
+    "plot_potential_vs_noise",
+    "potential_vs_noise",
+]
