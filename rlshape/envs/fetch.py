@@ -11,7 +11,7 @@ The thesis's 25-d state with a *fixed goal on the table*:
 * the observation is only the dict's 25-d ``"observation"`` entry (gripper pos,
   object pos, relative pos, finger widths, object rotation, object linear and
   angular velocity, gripper linear velocity, finger velocities); the goal is a
-  constant, so it is not appended (pass ``append_goal=True`` for a 28-d one);
+  constant, so it is not appended (pass ``append_goal=True`` for a 28-d one, goal last);
 * horizon 40 (``StepCounter``; the gym ``TimeLimit`` of 50 is never reached);
 * reward ``is_success − 1`` in {−1, 0}; ``("next", "is_success")`` bool.
 
@@ -64,13 +64,8 @@ def make(
     """FetchPickAndPlace with a fixed on-table goal as a sparse TorchRL env."""
     gym_env = gym.make(ENV_ID, disable_env_checker=True)
     gym_env = FixedGoalWrapper(gym_env, goal)
-    if append_goal:
-        gym_env = gym.wrappers.FlattenObservation(
-            gym.wrappers.FilterObservation(gym_env, ["observation", "desired_goal"])
-        )
-        gym_env = SelectObservation(gym_env)
-    else:
-        gym_env = SelectObservation(gym_env, key="observation")
+    keys = ("observation", "desired_goal") if append_goal else "observation"
+    gym_env = SelectObservation(gym_env, key=keys)
     return wrap_gym(gym_env, horizon=horizon, success_info_key="is_success",
                     device=device, seed=seed)
 

@@ -88,24 +88,28 @@ class SparseSuccessReward(Transform):
 
 
 class SelectObservation(gym.ObservationWrapper):
-    """Gym-level observation selection: ``obs[key]`` (dict obs) then ``[..., indices]``.
+    """Gym-level observation selection: ``obs[key]`` (dict obs; a sequence of keys
+    is concatenated in that order) then ``[..., indices]``.
 
     The result is float32 with an unbounded ``Box`` space (MetaWorld's own obs
     bounds are violated by its observations, which would trip spec checks).
     """
 
-    def __init__(self, env: gym.Env, *, key: str | None = None,
+    def __init__(self, env: gym.Env, *, key: str | Sequence[str] | None = None,
                  indices: Sequence[int] | None = None) -> None:
         super().__init__(env)
-        self.key = key
+        self.keys = None if key is None else ([key] if isinstance(key, str) else list(key))
         self.indices = None if indices is None else np.asarray(indices, dtype=np.int64)
-        space = env.observation_space[key] if key is not None else env.observation_space
-        dim = space.shape[-1] if self.indices is None else len(self.indices)
+        if self.keys is None:
+            full_dim = env.observation_space.shape[-1]
+        else:
+            full_dim = sum(env.observation_space[k].shape[-1] for k in self.keys)
+        dim = full_dim if self.indices is None else len(self.indices)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), dtype=np.float32)
 
     def observation(self, observation):
-        if self.key is not None:
-            observation = observation[self.key]
+        if self.keys is not None:
+            observation = np.concatenate([np.asarray(observation[k]) for k in self.keys], -1)
         observation = np.asarray(observation)
         if self.indices is not None:
             observation = observation[..., self.indices]

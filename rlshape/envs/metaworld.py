@@ -2,7 +2,8 @@
 
 ``make(task="button-press-v3", obs="reduced"|"full", horizon=150, seed=None)``
 builds ``gym.make("Meta-World/MT1", env_name=task, seed=seed)`` (the goal is
-re-drawn from MetaWorld's 50 train tasks at every reset), wrapped by
+re-drawn from MetaWorld's 50 train tasks at every reset; ``env.set_seed(s)``
+re-seeds that draw, see :class:`SeedOnReset`), wrapped by
 :func:`rlshape.envs.gym_utils.wrap_gym`:
 
 * reward ``= success - 1`` from ``info["success"]`` (MetaWorld's own dense reward
@@ -36,8 +37,9 @@ import metaworld  # noqa: F401  (registers the "Meta-World/*" gym ids)
 import metaworld.policies as _mw_policies
 
 # MetaWorld's scripted policies warn on every step whose P-gain saturates the
-# [-1, 1] action box; that is expected for experts, so silence that one message.
-warnings.filterwarnings("ignore", message=r"Constant\(s\) may be too high")
+# [-1, 1] action box; that is expected for experts, so that one message is
+# silenced around their calls.
+_POLICY_WARNING = r"Constant\(s\) may be too high"
 
 HORIZON = 150
 MAX_PATH_LENGTH = 500
@@ -49,6 +51,21 @@ TASKS = ("button-press-v3", "drawer-close-v3", "hammer-v3")
 # Hammer needs 0.7: at half speed the swing no longer drives the nail in.
 SUBOPTIMAL_SPEED = {"button-press-v3": 0.5, "drawer-close-v3": 0.5, "hammer-v3": 0.7}
 DETOUR_STEPS = 10
+
+
+class SeedOnReset(gym.Wrapper):
+    """Make ``reset(seed=s)`` seed MetaWorld (what TorchRL's ``set_seed`` calls).
+
+    MetaWorld's ``SawyerXYZEnv.reset`` ignores its ``seed`` argument ("use
+    ``seed()`` instead"), and the task (goal) is drawn by the wrapper stack from
+    the unwrapped env's ``np_random`` *before* that reset, so without this
+    ``env.set_seed`` would not make episodes reproducible.
+    """
+
+    def reset(self, *, seed: int | None = None, options=None):
+        if seed is not None:
+            self.env.unwrapped.seed(int(seed))
+        return self.env.reset(options=options)
 
 
 def make(
@@ -67,11 +84,14 @@ def make(
             f"horizon must be in [1, {MAX_PATH_LENGTH}] (MetaWorld's max_path_length), "
             f"got {horizon}"
         )
+    # the MT1 benchmark's 50 train goals are generated from this seed (0 if None,
+    # so that set_seed alone makes the env reproducible)
     gym_env = gym.make(
-        "Meta-World/MT1", env_name=task, seed=seed, disable_env_checker=True
+        "Meta-World/MT1", env_name=task, seed=0 if seed is None else seed,
+        disable_env_checker=True,
     )
     gym_env = SelectObservation(
-        gym_env, indices=REDUCED_INDICES if obs == "reduced" else None
+        SeedOnReset(gym_env), indices=REDUCED_INDICES if obs == "reduced" else None
     )
     return wrap_gym(gym_env, horizon=horizon, success_info_key="success",
                     device=device, seed=seed)
@@ -124,7 +144,10 @@ def expert_demos(
         o = td["observation"].numpy().astype(np.float64)
         if obs_noise > 0:
             o = o + rng.normal(0.0, obs_noise, size=o.shape)
-        action = torch.as_tensor(expert.get_action(o), dtype=torch.float32)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=_POLICY_WARNING)
+            raw = expert.get_action(o)
+        action = torch.as_tensor(raw, dtype=torch.float32)
         if quality == "suboptimal":
             if step < DETOUR_STEPS:
                 action[:3] = torch.tensor([0.0, 0.0, 1.0])
@@ -142,5 +165,5 @@ def expert_demos(
     return (demos, rate) if return_success_rate else demos
 
 
-__all__ = ["make", "expert_demos", "scripted_policy", "reduce_observation",
+__all__ = ["make", "expert_demos", "scripted_policy", "SeedOnReset", "reduce_observation",
            "REDUCED_INDICES", "HORIZON", "TASKS"]

@@ -1,0 +1,246 @@
+"""Robotics tasks (Fetch pick-and-place, pegs, MetaWorld) and their scripted experts."""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("mujoco")
+
+from torchrl.envs import ParallelEnv, SerialEnv  # noqa: E402
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+from rlshape.envs import expert_demos, make_env  # noqa: E402
+
+# (task, obs dim, horizon, simulator module)
+TASKS = [
+    ("peg2d", 6, 40, "mujoco"),
+    ("peg3d", 6, 40, "mujoco"),
+    ("fetch-pick-place", 25, 40, "gymnasium_robotics"),
+    ("mw-button-press", 9, 150, "metaworld"),
+    ("mw-drawer-close", 9, 150, "metaworld"),
+    ("mw-hammer", 9, 150, "metaworld"),
+]
+IDS = [t[0] for t in TASKS]
+
+
+def _need(module: str) -> None:
+    pytest.importorskip(module)
+
+
+def _check_sparse(td) -> None:
+    reward = td["next", "reward"]
+    success = td["next", "is_success"]
+    assert reward.dtype == torch.float32 and reward.shape[-1] == 1
+    assert success.dtype == torch.bool and success.shape == reward.shape
+    assert set(reward.unique().tolist()) <= {-1.0, 0.0}
+    assert torch.equal(reward, success.float() - 1.0)
+
+
+@pytest.mark.parametrize("name,obs_dim,horizon,module", TASKS, ids=IDS)
+def test_env_specs_step_reset_and_sparse_reward(name, obs_dim, horizon, module):
+    _need(module)
+    env = make_env(name, seed=0)
+    check_env_specs(env, seed=0)
+    td = env.reset()
+    assert td["observation"].shape == (obs_dim,) and td["observation"].dtype == torch.float32
+    assert env.action_spec.shape == (4,)
+    # a random rollout a few steps past the horizon: truncation at the horizon, then reset
+    rollout = env.rollout(horizon + 3, break_when_any_done=False)
+    _check_sparse(rollout)
+    done = rollout["next", "done"].reshape(-1)
+    assert done[horizon - 1] and not done[: horizon - 1].any()
+    assert rollout["next", "truncated"].reshape(-1)[horizon - 1]
+    assert int(rollout["step_count"].reshape(-1)[horizon]) == 0  # auto-reset after the horizon
+    env.close()
+
+
+@pytest.mark.parametrize("name,obs_dim,horizon,module", TASKS, ids=IDS)
+def test_env_seeding_is_reproducible(name, obs_dim, horizon, module):
+    _need(module)
+    actions = torch.linspace(-1, 1, 4 * 8).reshape(8, 4)
+
+    def run(seed):
+        env = make_env(name)
+        env.set_seed(seed)
+        td = env.reset()
+        obs = [td["observation"]]
+        for a in actions:
+            td = env.step(td.set("action", a))
+            obs.append(td["next", "observation"])
+            td = td["next"]
+        env.close()
+        return torch.stack(obs)
+
+    torch.testing.assert_close(run(3), run(3), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("name,obs_dim,horizon,module", TASKS, ids=IDS)
+def test_serial_env(name, obs_dim, horizon, module):
+    _need(module)
+    env = SerialEnv(2, functools.partial(make_env, name))
+    env.set_seed(0)
+    rollout = env.rollout(5)
+    assert rollout.batch_size == (2, 5)
+    assert rollout["next", "observation"].shape == (2, 5, obs_dim)
+    _check_sparse(rollout)
+    env.close()
+
+
+# measured in test_expert_success_and_quality; the tests assert >= 90 % optimal success
+@pytest.mark.parametrize("name,obs_dim,horizon,module", TASKS, ids=IDS)
+def test_expert_success_and_quality(name, obs_dim, horizon, module):
+    _need(module)
+    n = 10 if horizon <= 40 else 4
+    opt, opt_rate = expert_demos(name, n, quality="optimal", seed=1,
+                                 only_success=False, return_success_rate=True)
+    sub, sub_rate = expert_demos(name, n, quality="suboptimal", seed=1,
+                                 only_success=False, return_success_rate=True)
+    assert opt_rate >= 0.9, f"{name}: optimal expert succeeded on {opt_rate:.0%}"
+    assert sub_rate >= 0.75, f"{name}: sub-optimal expert succeeded on {sub_rate:.0%}"
+    opt_return = opt["next", "reward"].sum().item() / n
+    sub_return = sub["next", "reward"].sum().item() / n
+    assert sub_return < opt_return - 2, (name, opt_return, sub_return)
+    # demo format (DESIGN.md §3)
+    for demos in (opt, sub):
+        assert demos.batch_dims == 1
+        assert demos["observation"].shape[-1] == obs_dim
+        assert demos["action"].shape[-1] == 4 and demos["action"].dtype == torch.float32
+        assert demos["next", "observation"].shape == demos["observation"].shape
+        assert demos["episode"].dtype == torch.int64 and demos["step"].dtype == torch.int64
+        assert demos["action"].abs().max() <= 1.0
+        _check_sparse(demos)
+
+
+@pytest.mark.parametrize("name", ["peg3d", "fetch-pick-place"])
+def test_only_success_and_noise(name):
+    _need("gymnasium_robotics" if name.startswith("fetch") else "mujoco")
+    clean = expert_demos(name, 3, seed=0)
+    noisy = expert_demos(name, 3, seed=0, noise=0.1)
+    # only successful episodes are kept: every episode ends inside the goal set
+    for demos in (clean, noisy):
+        last = torch.cat([demos["episode"][1:] != demos["episode"][:-1], torch.tensor([True])])
+        assert demos["next", "is_success"].reshape(-1)[last].all()
+        assert int(demos["episode"].max()) == 2
+    n = min(clean.shape[0], noisy.shape[0])
+    assert not torch.equal(clean["action"][:n], noisy["action"][:n])
+
+
+def test_peg2d_is_planar():
+    from rlshape.envs import peg
+
+    env = make_env("peg2d", seed=0)
+    y0 = env.reset()["observation"][1]
+    rollout = env.rollout(10, break_when_any_done=False)  # random actions, y included
+    torch.testing.assert_close(rollout["next", "observation"][:, 1], y0.expand(10), atol=1e-4, rtol=0)
+    demos = expert_demos("peg2d", 2)
+    assert (demos["action"][:, 1] == 0).all()
+    assert peg.GOAL[1] == pytest.approx(float(y0))
+
+
+def test_peg_action_scale_and_gripper_channel_ignored():
+    from rlshape.envs import peg
+
+    gym_env = peg.PegInsertionGymEnv()
+    obs0, _ = gym_env.reset(seed=0)
+    obs1, *_ = gym_env.step(np.array([0.0, 0.0, 1.0, 1.0]))
+    gym_env.reset(seed=0)
+    obs1b, *_ = gym_env.step(np.array([0.0, 0.0, 1.0, -1.0]))
+    np.testing.assert_allclose(obs1, obs1b)  # the 4th (gripper) channel does nothing
+    assert 0.02 < obs1[2] - obs0[2] <= 0.05 + 1e-6  # at most 0.05 m per step
+    for _ in range(3):
+        obs, *_ = gym_env.step(np.array([0.0, 0.0, 1.0, 0.0]))
+    assert 0.1 < obs[2] - obs0[2] <= 0.2 + 1e-6
+    for _ in range(20):  # the mocap target is clipped to the workspace
+        obs, *_ = gym_env.step(np.array([0.0, 0.0, 1.0, 0.0]))
+    assert obs[2] <= peg.WORKSPACE_HIGH[2] + 1e-3
+
+
+def test_fetch_goal_is_fixed_on_table():
+    pytest.importorskip("gymnasium_robotics")
+    from rlshape.envs import fetch
+
+    env = make_env("fetch-pick-place", seed=0)
+    base = env.base_env._env.unwrapped
+    starts = []
+    for seed in range(3):
+        env.set_seed(seed)
+        td = env.reset()
+        np.testing.assert_allclose(base.goal, fetch.GOAL)
+        starts.append(td["observation"][3:6])
+        # the object never starts inside the goal set
+        assert not td["is_success"].item()
+    assert not torch.allclose(starts[0], starts[1])  # the object start is random
+    assert fetch.GOAL[2] == pytest.approx(base.height_offset)
+    env28 = fetch.make(append_goal=True, seed=0)
+    obs = env28.reset()["observation"]
+    assert obs.shape == (28,)
+    np.testing.assert_allclose(obs[-3:].numpy(), fetch.GOAL, rtol=1e-6)
+
+
+def test_metaworld_obs_options_and_limits():
+    pytest.importorskip("metaworld")
+    from rlshape.envs import metaworld as mw
+
+    full = make_env("mw-button-press", obs="full", seed=0)
+    reduced = make_env("mw-button-press", obs="reduced", seed=0)
+    o_full, o_red = full.reset()["observation"], reduced.reset()["observation"]
+    assert o_full.shape == (39,) and o_red.shape == (9,)
+    torch.testing.assert_close(o_full[list(mw.REDUCED_INDICES)], o_red)
+    # goal entries are real (not zeroed by partial observability)
+    assert o_red[6:].abs().sum() > 0
+    with pytest.raises(ValueError, match="horizon"):
+        make_env("mw-hammer", horizon=600)
+    with pytest.raises(ValueError, match="obs"):
+        make_env("mw-hammer", obs="pixels")
+    # the env is always reset before MetaWorld's hard 500-step limit
+    env = make_env("mw-drawer-close", horizon=10, seed=0)
+    rollout = env.rollout(520, break_when_any_done=False)
+    assert rollout["next", "truncated"].sum() == 52
+    # demos with obs="reduced" are the full demos sliced to the 9-d state
+    d_full = expert_demos("mw-button-press", 1, obs="full", seed=2)
+    d_red = expert_demos("mw-button-press", 1, obs="reduced", seed=2)
+    torch.testing.assert_close(mw.reduce_observation(d_full["observation"]), d_red["observation"])
+    torch.testing.assert_close(d_full["action"], d_red["action"])
+
+
+def test_success_info_reader_accepts_python_floats():
+    from tensordict import TensorDict
+
+    from rlshape.envs.gym_utils import SuccessInfoReader
+
+    reader = SuccessInfoReader("success")
+    for value, expected in [(1.0, True), (0.0, False), (np.float32(1.0), True),
+                            (True, True), (np.array([0.0]), False)]:
+        td = reader({"success": value, "near_object": 0.3}, TensorDict({}, []))
+        assert td["is_success"].dtype == torch.bool and td["is_success"].item() is expected
+    assert reader({}, TensorDict({}, []))["is_success"].item() is False
+    assert "is_success" in reader.info_spec.keys()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,obs_dim,horizon,module", TASKS, ids=IDS)
+def test_parallel_env(name, obs_dim, horizon, module):
+    _need(module)
+    env = ParallelEnv(2, functools.partial(make_env, name), mp_start_method="spawn")
+    try:
+        check_env_specs(env, seed=0)
+        rollout = env.rollout(horizon + 2, break_when_any_done=False)
+        assert rollout.batch_size == (2, horizon + 2)
+        _check_sparse(rollout)
+        assert rollout["next", "truncated"][:, horizon - 1].all()
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,obs_dim,horizon,module", TASKS, ids=IDS)
+def test_expert_success_rate_many_episodes(name, obs_dim, horizon, module):
+    _need(module)
+    n = 50 if horizon <= 40 else 20
+    _, rate = expert_demos(name, n, seed=7, only_success=False, return_success_rate=True)
+    assert rate >= 0.9
+    _, rate = expert_demos(name, n, seed=7, noise=0.1, only_success=False, return_success_rate=True)
+    assert rate >= 0.8
