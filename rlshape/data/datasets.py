@@ -22,6 +22,7 @@ import json
 import os
 import shutil
 import uuid
+import warnings
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
@@ -325,7 +326,10 @@ def export_minari(
             truncations=flag(("next", "truncated"), True),
             infos=infos,
         ))
-    with _minari_root(root):
+    with _minari_root(root), warnings.catch_warnings():
+        # Minari warns for every optional metadata field left empty (code link,
+        # e-mail, eval env, env spec); they are optional here by design.
+        warnings.filterwarnings("ignore", message=r".*(is set to None|env_spec is None)")
         return minari.create_dataset_from_buffers(
             dataset_id,
             buffers,
