@@ -53,13 +53,15 @@ class GANPotential(PotentialBase):
         clip: inputs are clipped at ±clip std after normalisation.
 
     ``fit`` defaults: 300 epochs (an epoch is one pass of the training split through
-    the critic, at least ``n_critic`` mini-batches), batch 128, lr 1e-4 (Appendix A),
+    the critic, at least ``n_critic`` mini-batches), batch 128, **lr 1e-3** (Appendix A
+    uses 1e-4 for 10 000 epochs; with 1e-4 and a budget of seconds the critic is still
+    untrained — Φ can even rise away from the demos — so the default is 1e-3),
     20 % held out, ``patience=None``: adversarial losses are not monotone, so early
     stopping is off by default; the held-out critic loss is still recorded, and
     ``patience=n`` turns early stopping (with best-state restore) on.
     """
 
-    _fit_defaults = dict(epochs=300, batch_size=128, lr=1e-4, val_fraction=0.2, patience=None)
+    _fit_defaults = dict(epochs=300, batch_size=128, lr=1e-3, val_fraction=0.2, patience=None)
 
     def __init__(
         self,
