@@ -1,0 +1,15 @@
+# Gym-PickAndPlace: FetchPickAndPlace-v4 with a fixed on-table goal
+# (thesis Table 5.1 short-horizon task; Appendix A).
+name: fetch-pick-place
+kwargs: {}               # passed to rlshape.envs.make_env
+horizon: 40
+gamma: 0.95
+optimal_return: null     # unknown; the scripted optimal expert scores about -12
+total_frames: 160000     # 400 epochs x 400 steps
+init_random_frames: 0
+frames_per_batch: 400    # env steps per epoch (E x T)
+updates_per_batch: 40    # batches per epoch (B)
+nstep: 1                 # n-step return not used on short-horizon tasks
+eval_every: 4000         # env steps between evaluations
+eval_episodes: 10
+demo_episodes: 50

@@ -1,0 +1,15 @@
+# Gym-PegInsertion (thesis Table 5.1 short-horizon task; Appendix A).
+# gamma 0.975 as in the original PegInsertion code (DESIGN.md §6).
+name: peg3d
+kwargs: {}               # passed to rlshape.envs.make_env (e.g. {start_noise: 0.02})
+horizon: 40
+gamma: 0.975
+optimal_return: null     # unknown; the scripted optimal expert scores -7
+total_frames: 160000     # 400 epochs x 400 steps
+init_random_frames: 0
+frames_per_batch: 400    # env steps per epoch (E x T)
+updates_per_batch: 40    # batches per epoch (B)
+nstep: 1                 # n-step return not used on short-horizon tasks
+eval_every: 4000         # env steps between evaluations
+eval_episodes: 10
+demo_episodes: 50
