@@ -1,0 +1,21 @@
+"""Demonstration datasets, the demo buffer, cached potentials and n-step returns."""
+from rlshape.data.buffers import (
+    actor_states,
+    add_potential,
+    make_demo_buffer,
+    make_replay_buffer,
+    mix_batches,
+)
+from rlshape.data.nstep import TerminalAwareMultiStep, one_step
+from rlshape.data.replay import ShapingReplay
+
+__all__ = [
+    "TerminalAwareMultiStep",
+    "ShapingReplay",
+    "one_step",
+    "make_replay_buffer",
+    "make_demo_buffer",
+    "add_potential",
+    "mix_batches",
+    "actor_states",
+]

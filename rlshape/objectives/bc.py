@@ -1,0 +1,110 @@
+"""Behaviour-cloning pre-training of the actor (thesis §4.4.3).
+
+* deterministic actor (TD3): MSE, ``J = Σ (π(s) − a)²`` (eq 4.13);
+* stochastic actor (SAC): NLL, ``J = Σ −log π(a | s)`` (eq 4.14).
+
+Both are averaged over mini-batches of demonstration pairs.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tqdm.auto import tqdm
+
+
+def bc_mse_loss(
+    actor: TensorDictModuleBase, batch: TensorDictBase, action_key: str = "action"
+) -> torch.Tensor:
+    """Eq 4.13 on a batch: mean over pairs of ``‖π(s) − a‖²``."""
+    target = batch.get(action_key)
+    pred = actor(batch.exclude(action_key)).get(action_key)
+    return (pred - target).pow(2).sum(-1).mean()
+
+
+def bc_nll_loss(
+    actor: TensorDictModuleBase,
+    batch: TensorDictBase,
+    action_key: str = "action",
+    *,
+    low: torch.Tensor | float = -1.0,
+    high: torch.Tensor | float = 1.0,
+) -> torch.Tensor:
+    """Eq 4.14 on a batch: mean over pairs of ``−log π(a | s)``.
+
+    ``actor`` must expose ``get_dist`` (a TorchRL ``ProbabilisticActor``). Demo
+    actions are pulled a hair inside ``[low, high]`` because a tanh-squashed
+    density is infinite-NLL on the boundary itself.
+    """
+    low_t = torch.as_tensor(low, dtype=batch.get(action_key).dtype)
+    high_t = torch.as_tensor(high, dtype=low_t.dtype)
+    eps = 1e-4 * (high_t - low_t)
+    action = batch.get(action_key).clamp(low_t + eps, high_t - eps)
+    dist = actor.get_dist(batch.exclude(action_key))
+    return -dist.log_prob(action).mean()
+
+
+def _is_stochastic(actor: TensorDictModuleBase) -> bool:
+    return hasattr(actor, "get_dist")
+
+
+def pretrain_bc(
+    actor: TensorDictModuleBase,
+    demos: TensorDictBase,
+    *,
+    epochs: int = 200,
+    batch_size: int = 128,
+    lr: float = 1e-3,
+    criterion: str = "auto",
+    action_low: torch.Tensor | float = -1.0,
+    action_high: torch.Tensor | float = 1.0,
+    progress: bool = True,
+    seed: int | None = 0,
+) -> list[float]:
+    """Pre-train ``actor`` on the demo ``(s, a)`` pairs; returns the loss per epoch.
+
+    Args:
+        actor: the policy (its parameters are updated in place).
+        demos: demo TensorDict ``[N]`` with ``"observation"`` and ``"action"``.
+        epochs: passes over the demonstrations (Appendix A uses 2000 with batch 128).
+        criterion: ``"mse"`` (eq 4.13), ``"nll"`` (eq 4.14), or ``"auto"`` (NLL for
+            actors with ``get_dist``, MSE otherwise).
+        progress: show a tqdm progress bar.
+    """
+    if demos.numel() == 0:
+        raise ValueError("cannot behaviour-clone from an empty demonstration set")
+    for key in ("observation", "action"):
+        if key not in demos.keys():
+            raise ValueError(f"demonstrations lack the key {key!r}")
+        if not torch.isfinite(demos.get(key)).all():
+            raise ValueError(f"demonstration {key!r} contains NaN or inf")
+    if criterion == "auto":
+        criterion = "nll" if _is_stochastic(actor) else "mse"
+    if criterion not in ("mse", "nll"):
+        raise ValueError(f"unknown BC criterion {criterion!r}; expected 'mse' or 'nll'")
+    data = demos.select("observation", "action").reshape(-1)
+    generator = torch.Generator().manual_seed(seed) if seed is not None else None
+    optim = torch.optim.Adam(actor.parameters(), lr=lr)
+    history: list[float] = []
+    actor.train()
+    bar = tqdm(range(epochs), desc=f"BC pre-training ({criterion})", disable=not progress)
+    for _ in bar:
+        perm = torch.randperm(data.shape[0], generator=generator)
+        total, count = 0.0, 0
+        for start in range(0, data.shape[0], batch_size):
+            batch = data[perm[start:start + batch_size]]
+            if criterion == "mse":
+                loss = bc_mse_loss(actor, batch)
+            else:
+                loss = bc_nll_loss(actor, batch, low=action_low, high=action_high)
+            optim.zero_grad()
+            loss.backward()
+            optim.step()
+            total += loss.item() * batch.shape[0]
+            count += batch.shape[0]
+        history.append(total / count)
+        bar.set_postfix(loss=f"{history[-1]:.4f}")
+    return history
+
+
+__all__ = ["bc_mse_loss", "bc_nll_loss", "pretrain_bc"]

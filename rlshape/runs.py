@@ -1,0 +1,119 @@
+"""Run-folder outputs of the recipes: ``metrics.csv`` (one row per evaluation),
+``summary.json``, a learning-curve PNG, and scalar logging through TorchRL's
+loggers (CSV always; TensorBoard / wandb when installed and asked for).
+"""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import os
+from pathlib import Path
+from typing import Any, Iterable
+
+import torch
+
+
+def select_device(spec: str = "auto") -> torch.device:
+    """``"auto"`` → CUDA when available, else CPU; anything else is passed to torch."""
+    if spec == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(spec)
+
+
+def _available_backends(requested: str | Iterable[str]) -> list[str]:
+    if requested == "auto":
+        backends = ["csv"]
+        if importlib.util.find_spec("tensorboard") is not None:
+            backends.append("tensorboard")
+        if importlib.util.find_spec("wandb") is not None and (
+            os.environ.get("WANDB_API_KEY") or os.environ.get("WANDB_MODE")
+        ):
+            backends.append("wandb")
+        return backends
+    return [requested] if isinstance(requested, str) else list(requested)
+
+
+class RunRecorder:
+    """Writes a recipe's run folder.
+
+    Args:
+        run_dir: the folder (created if needed).
+        config: the resolved config, stored in ``summary.json``.
+        backends: ``"auto"`` or a list of TorchRL logger names (``"csv"``,
+            ``"tensorboard"``, ``"wandb"``) for per-update scalars.
+        exp_name: experiment name given to TorchRL's loggers.
+    """
+
+    def __init__(
+        self,
+        run_dir: str | Path,
+        config: dict[str, Any],
+        *,
+        backends: str | Iterable[str] = "auto",
+        exp_name: str = "rlshape",
+    ) -> None:
+        from torchrl.record.loggers import get_logger
+
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.config = config
+        self.rows: list[dict[str, float]] = []
+        self.loggers = [
+            get_logger(name, logger_name=str(self.run_dir / "logs"), experiment_name=exp_name)
+            for name in _available_backends(backends)
+        ]
+
+    def log_scalars(self, values: dict[str, float], step: int) -> None:
+        """Per-update scalars (losses, …) to TorchRL's loggers."""
+        for logger in self.loggers:
+            for name, value in values.items():
+                logger.log_scalar(name, float(value), step=step)
+
+    def log_eval(self, row: dict[str, float]) -> None:
+        """Append one evaluation row (must contain ``step``) to ``metrics.csv``."""
+        self.rows.append(dict(row))
+        self.log_scalars({k: v for k, v in row.items() if k != "step"}, int(row["step"]))
+        path = self.run_dir / "metrics.csv"
+        fields = list(self.rows[0].keys())
+        with open(path, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=fields)
+            writer.writeheader()
+            writer.writerows(self.rows)
+
+    def finish(self, summary: dict[str, Any], title: str = "") -> dict[str, Any]:
+        """Write ``summary.json`` (``summary`` + config) and ``learning_curve.png``."""
+        summary = {**summary, "config": self.config}
+        with open(self.run_dir / "summary.json", "w") as fh:
+            json.dump(summary, fh, indent=2, default=str)
+        if self.rows:
+            plot_learning_curve(self.rows, self.run_dir / "learning_curve.png", title=title)
+        return summary
+
+
+def plot_learning_curve(rows: list[dict[str, float]], path: str | Path, title: str = "") -> None:
+    """Eval return and success rate against environment steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [r["step"] for r in rows]
+    fig, (ax_r, ax_s) = plt.subplots(1, 2, figsize=(9, 3.5))
+    ax_r.plot(steps, [r["eval_return"] for r in rows], marker="o", ms=3)
+    ax_r.set_xlabel("environment steps")
+    ax_r.set_ylabel("eval return")
+    ax_s.plot(steps, [r["eval_success"] for r in rows], marker="o", ms=3, color="C2")
+    ax_s.set_xlabel("environment steps")
+    ax_s.set_ylabel("eval success rate")
+    ax_s.set_ylim(-0.05, 1.05)
+    for ax in (ax_r, ax_s):
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+__all__ = ["RunRecorder", "plot_learning_curve", "select_device"]
