@@ -117,17 +117,21 @@ def expert_demos(
     obs_noise: float = 0.0,
     seed: int = 0,
     horizon: int = HORIZON,
+    goal=GOAL,
+    append_goal: bool = False,
     only_success: bool = True,
     return_success_rate: bool = False,
     progress=None,
 ):
     """Demonstrations of the scripted pick-and-place expert (:func:`expert_action`).
 
+    ``horizon``, ``goal`` and ``append_goal`` are those of :func:`make`.
+
     ``noise``/``obs_noise``: std of Gaussian noise on the actions / on the
     expert's inputs (thesis §5.3). ``progress``: optional callable invoked at
     the start of every attempted episode.
     """
-    env = make(horizon=horizon, seed=seed)
+    env = make(horizon=horizon, goal=goal, append_goal=append_goal, seed=seed)
     rng = np.random.default_rng(seed)
 
     def policy(td: TensorDictBase) -> TensorDictBase:
@@ -136,7 +140,7 @@ def expert_demos(
         o = td["observation"].numpy().astype(np.float64)
         if obs_noise > 0:
             o = o + rng.normal(0.0, obs_noise, size=o.shape)
-        action = torch.as_tensor(expert_action(o, quality), dtype=torch.float32)
+        action = torch.as_tensor(expert_action(o[:OBS_DIM], quality, goal), dtype=torch.float32)
         return td.set("action", add_action_noise(action, noise, rng))
 
     demos, rate = collect_demos(
