@@ -51,7 +51,7 @@ def make_demo_buffer(
         demos: demo TensorDict ``[N]`` with at least ``keys``.
         batch_size: number of demo states drawn per actor update.
     """
-    if demos.numel() == 0:
+    if demos.batch_size.numel() == 0:
         raise ValueError("the demonstration set is empty")
     missing = [k for k in keys if k not in demos.keys(True)]
     if missing:

@@ -32,7 +32,7 @@ class TerminalAwareMultiStep(MultiStepTransform):
 
     Keys written (on top of the input's): ``("next", "reward")`` the discounted
     window sum, ``("next", "original_reward")``, ``"steps_to_next_obs"``
-    (int64 ``[*B, 1]``), ``"gamma"``, ``"nonterminal"``; ``("next", obs)`` and the
+    (int64 ``[*B]``), ``"gamma"``, ``"nonterminal"``; ``("next", obs)`` and the
     ``("next", done_keys)`` are those of step ``t + steps_to_next_obs − 1``.
 
     Like its parent it keeps the last ``n_steps`` frames of each ``extend`` until
@@ -83,7 +83,7 @@ def one_step(tensordict: TensorDictBase) -> TensorDictBase:
     if "steps_to_next_obs" not in tensordict.keys():
         tensordict.set(
             "steps_to_next_obs",
-            torch.ones((*tensordict.shape, 1), dtype=torch.int64, device=tensordict.device),
+            torch.ones(tensordict.shape, dtype=torch.int64, device=tensordict.device),
         )
     return tensordict
 

@@ -71,7 +71,7 @@ def pretrain_bc(
             actors with ``get_dist``, MSE otherwise).
         progress: show a tqdm progress bar.
     """
-    if demos.numel() == 0:
+    if demos.batch_size.numel() == 0:
         raise ValueError("cannot behaviour-clone from an empty demonstration set")
     for key in ("observation", "action"):
         if key not in demos.keys():
