@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 import warnings
 
@@ -33,6 +34,8 @@ def _one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+# RLSHAPE_TEST_SEED=n re-runs the fitted-model tests with other seeds (flakiness checks)
+SEED = int(os.environ.get("RLSHAPE_TEST_SEED", "0"))
 SMALL_FLOW = dict(hidden_features=(64, 64))
 SMALL_GAN = dict(hidden_features=(64, 64))
 
@@ -63,23 +66,23 @@ def demos() -> TensorDict:
 
 @pytest.fixture(scope="module")
 def flow(demos) -> FlowPotential:
-    torch.manual_seed(0)
+    torch.manual_seed(SEED)
     phi = FlowPotential(2, 2, **SMALL_FLOW)
-    phi.fit(demos, progress=False, seed=0)
+    phi.fit(demos, progress=False, seed=SEED)
     return phi
 
 
 @pytest.fixture(scope="module")
 def gan(demos) -> GANPotential:
-    torch.manual_seed(0)
+    torch.manual_seed(SEED)
     phi = GANPotential(2, 2, **SMALL_GAN)
-    phi.fit(demos, epochs=200, progress=False, seed=0)
+    phi.fit(demos, epochs=200, progress=False, seed=SEED)
     return phi
 
 
 @pytest.fixture(scope="module")
 def ensemble(demos) -> EnsemblePotential:
-    torch.manual_seed(1)
+    torch.manual_seed(SEED + 1)
     return EnsemblePotential.fit_members(
         lambda: FlowPotential(2, 2, **SMALL_FLOW), demos, num_members=2, epochs=60, progress=False
     )
@@ -186,9 +189,9 @@ def test_noise_curve_decreases_then_flattens(request, name, demos):
 def test_grad_penalty_widens_decreasing_region(demos):
     widths = {}
     for eta in (0.1, 10.0):
-        torch.manual_seed(0)
+        torch.manual_seed(SEED)
         phi = FlowPotential(2, 2, grad_penalty=eta, **SMALL_FLOW)
-        phi.fit(demos, progress=False, seed=0)
+        phi.fit(demos, progress=False, seed=SEED)
         widths[eta] = potential_vs_noise(phi, demos, SIGMAS, num_samples=512).width(0.5)
     assert widths[10.0] > 1.4 * widths[0.1], widths
 
@@ -322,7 +325,7 @@ def test_plots(flow, ensemble, demos, tmp_path):
 
 # ----------------------------------------------------------------------------- defaults
 def test_default_flow_fits_in_seconds(demos):
-    torch.manual_seed(0)
+    torch.manual_seed(SEED)
     phi = FlowPotential(2, 2)  # Appendix A architecture: 4 bijectors of [256, 256]
     start = time.perf_counter()
     phi.fit(demos, progress=False)

@@ -105,7 +105,7 @@ class InputNormalizer(nn.Module):
     @torch.no_grad()
     def fit(self, obs: Tensor, act: Tensor) -> None:
         for x, loc, scale in ((obs, self.obs_loc, self.obs_scale), (act, self.act_loc, self.act_scale)):
-            x = x.to(loc.dtype)
+            x = x.to(loc)
             std = x.std(0, unbiased=False) if x.shape[0] > 1 else torch.zeros_like(loc)
             loc.copy_(x.mean(0))
             scale.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
@@ -261,9 +261,9 @@ class PotentialBase(TensorDictModuleBase):
             )
             self._warned_unfitted = True
         batch = torch.broadcast_shapes(observation.shape[:-1], action.shape[:-1])
-        dtype = self.normalizer.obs_loc.dtype
-        observation = observation.to(dtype).expand(*batch, self.observation_dim)
-        action = action.to(dtype).expand(*batch, self.action_dim)
+        ref = self.normalizer.obs_loc  # inputs follow the module's dtype and device
+        observation = observation.to(ref).expand(*batch, self.observation_dim)
+        action = action.to(ref).expand(*batch, self.action_dim)
         x = self.normalizer(observation, action).reshape(-1, self.input_dim)
         return self._raw(x).reshape(*batch, 1)
 
@@ -353,7 +353,8 @@ def fit_stacked(
     obs, act = check_demos(demos, members[0].observation_dim, members[0].action_dim)
     for m in members:
         m.normalizer.fit(obs, act)
-    x_all = members[0].normalizer(obs.to(members[0].normalizer.obs_loc.dtype), act)
+    ref = members[0].normalizer.obs_loc
+    x_all = members[0].normalizer(obs.to(ref), act.to(ref))
     n = x_all.shape[0]
     gen = torch.Generator().manual_seed(seed)
     perm = torch.randperm(n, generator=gen)

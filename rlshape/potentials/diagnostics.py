@@ -110,7 +110,7 @@ def potential_vs_noise(
     obs, act = obs[idx].float(), act[idx].float()
     if space == "normalised":
         norm = _normalizer(potential)
-        obs_unit, act_unit = norm.obs_scale, norm.act_scale
+        obs_unit, act_unit = norm.obs_scale.cpu(), norm.act_scale.cpu()
     else:
         obs_unit, act_unit = torch.ones(obs.shape[-1]), torch.ones(act.shape[-1])
     eps_obs = torch.randn(obs.shape, generator=gen) * obs_unit

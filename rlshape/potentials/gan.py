@@ -103,7 +103,7 @@ class GANPotential(PotentialBase):
     def sample(self, num_samples: int, generator: torch.Generator | None = None) -> Tensor:
         """Draw ``num_samples`` normalised pairs x̃ = G(z) (for inspection)."""
         z = torch.randn(num_samples, self.latent_dim, generator=generator)
-        return self.generator(z)
+        return self.generator(z.to(self.offset))
 
     def _after_fit(self, x: Tensor) -> None:
         # b^GAN = mean of D over the demonstrations (eq 4.2)
@@ -132,10 +132,10 @@ class _GANTrainer(StackedTrainer):
 
     def _critic_loss(self, real: Tensor, gen: torch.Generator, create_graph: bool) -> dict[str, Tensor]:
         k, b, _ = real.shape
-        z = torch.randn(k, b, self.latent_dim, generator=gen)
+        z = torch.randn(k, b, self.latent_dim, generator=gen).to(real)  # CPU RNG stream
         with torch.no_grad():
             fake = self.generator(z)
-        eps = torch.rand(k, b, 1, generator=gen)
+        eps = torch.rand(k, b, 1, generator=gen).to(real)
         x_hat = (eps * real + (1 - eps) * fake).requires_grad_(True)
         (g,) = torch.autograd.grad(self.critic(x_hat).sum(), x_hat, create_graph=create_graph)
         norm = g.pow(2).sum(-1).add(1e-12).sqrt()
@@ -150,7 +150,7 @@ class _GANTrainer(StackedTrainer):
         self.opt_d.step()
         self.critic_steps += 1
         if self.critic_steps % self.n_critic == 0:
-            z = torch.randn(x.shape[0], x.shape[1], self.latent_dim, generator=gen)
+            z = torch.randn(x.shape[0], x.shape[1], self.latent_dim, generator=gen).to(x)
             g_loss = -self.critic(self.generator(z)).squeeze(-1).mean(-1)
             self.opt_g.zero_grad(set_to_none=True)
             g_loss.sum().backward()
