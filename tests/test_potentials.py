@@ -171,7 +171,7 @@ def test_flow_low_far_away(flow, demos):
 def test_noise_curve_decreases_then_flattens(request, name, demos):
     phi = request.getfixturevalue(name)
     curve = potential_vs_noise(phi, demos, WIDE_SIGMAS, num_samples=512, seed=0)
-    assert isinstance(curve, NoiseCurve)
+    assert isinstance(curve, NoiseCurve) and curve["mean"] == curve.mean and "std" in curve.keys()
     assert curve.variances == [s * s for s in WIDE_SIGMAS] and len(curve.mean) == len(curve.std) == len(WIDE_SIGMAS)
     drop = curve.mean[0] - curve.mean[-1]
     assert drop > 0.5

@@ -189,7 +189,8 @@ class StackedTrainer:
     @torch.no_grad()
     def update_snapshot(self, state: list[Tensor], mask: Tensor) -> None:
         for saved, p in zip(state, self.params):
-            saved[mask] = p.detach()[mask]
+            m = mask.to(p.device)
+            saved[m] = p.detach()[m]
 
     @torch.no_grad()
     def restore(self, state: list[Tensor]) -> None:
@@ -390,21 +391,21 @@ def fit_stacked(
             stats = trainer.step(x_train[idx], gen)
             for key, v in stats.items():
                 sums[key] = sums.get(key, 0.0) + v.detach()
-        val = trainer.val_loss(x_val, gen) if n_val else sums["train_loss"] / steps
+        val = (trainer.val_loss(x_val, gen) if n_val else sums["train_loss"] / steps).detach().cpu()
         for k in range(k_members):
             if not active[k]:
                 continue
             h = histories[k]
             h["epoch"].append(epoch)
             for key, v in sums.items():
-                h.setdefault(key, []).append(float(v[k] / steps))
+                h.setdefault(key, []).append(float(v[k]) / steps)
             h["val_loss"].append(float(val[k]))
         threshold = torch.where(
             torch.isfinite(best), best - 1e-4 * best.abs().clamp_min(1.0), best
         )
-        improved = (val.detach() < threshold) & active
+        improved = (val < threshold) & active
         if improved.any():
-            best = torch.where(improved, val.detach(), best)
+            best = torch.where(improved, val, best)
             trainer.update_snapshot(best_state, improved)
         since_best = torch.where(improved, 0, since_best + 1)
         if patience is not None:

@@ -44,6 +44,12 @@ class NoiseCurve:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    def __getitem__(self, key: str) -> Any:  # dict-style access: curve["mean"]
+        return getattr(self, key)
+
+    def keys(self) -> list[str]:
+        return list(self.to_dict())
+
     def width(self, fraction: float = 0.5) -> float:
         """σ at which mean Φ has dropped by ``fraction`` of (Φ(σ₀) − Φ(σ_last)).
 
