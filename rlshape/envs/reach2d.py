@@ -152,7 +152,8 @@ def expert_action(
     goal_t = torch.as_tensor(goal, dtype=position.dtype, device=position.device)
     target = goal_t.expand_as(position)
     if quality == "suboptimal":
-        below = (goal_t[1] - position[..., 1]).abs() > 1e-4
+        # first straight up until within half a goal radius of the goal's height
+        below = (goal_t[1] - position[..., 1]) > RADIUS / 2
         waypoint = torch.stack([position[..., 0], goal_t[1].expand_as(position[..., 1])], -1)
         target = torch.where(below.unsqueeze(-1), waypoint, target)
     return ((target - position) / STEP_SIZE).clamp(-1.0, 1.0)
