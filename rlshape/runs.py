@@ -43,6 +43,8 @@ class RunRecorder:
         backends: ``"auto"`` or a list of TorchRL logger names (``"csv"``,
             ``"tensorboard"``, ``"wandb"``) for per-update scalars.
         exp_name: experiment name given to TorchRL's loggers.
+        optimal_return: the task's known optimal return, if any (see
+            :attr:`steps_to_optimal`).
     """
 
     def __init__(
@@ -52,17 +54,33 @@ class RunRecorder:
         *,
         backends: str | Iterable[str] = "auto",
         exp_name: str = "rlshape",
+        optimal_return: float | None = None,
     ) -> None:
         from torchrl.record.loggers import get_logger
 
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.config = config
+        self.optimal_return = optimal_return
         self.rows: list[dict[str, float]] = []
         self.loggers = [
             get_logger(name, logger_name=str(self.run_dir / "logs"), experiment_name=exp_name)
             for name in _available_backends(backends)
         ]
+
+    @property
+    def steps_to_optimal(self) -> int | None:
+        """First evaluation step from which every later evaluation (the last one
+        included) is optimal: success 1 and return ≥ ``optimal_return``; ``None``
+        if the last one is not, or no optimum is known."""
+        if self.optimal_return is None:
+            return None
+        first = None
+        for row in self.rows:
+            optimal = (row["eval_success"] == 1.0
+                       and row["eval_return"] >= self.optimal_return - 1e-6)
+            first = (row["step"] if first is None else first) if optimal else None
+        return None if first is None else int(first)
 
     def log_scalars(self, values: dict[str, float], step: int) -> None:
         """Per-update scalars (losses, …) to TorchRL's loggers."""
@@ -82,13 +100,38 @@ class RunRecorder:
             writer.writerows(self.rows)
 
     def finish(self, summary: dict[str, Any], title: str = "") -> dict[str, Any]:
-        """Write ``summary.json`` (``summary`` + config) and ``learning_curve.png``."""
-        summary = {**summary, "config": self.config}
+        """Write ``summary.json`` (``summary``, ``steps_to_optimal`` and the config)
+        and ``learning_curve.png``."""
+        summary = {**summary, "steps_to_optimal": self.steps_to_optimal, "config": self.config}
         with open(self.run_dir / "summary.json", "w") as fh:
             json.dump(summary, fh, indent=2, default=str)
         if self.rows:
             plot_learning_curve(self.rows, self.run_dir / "learning_curve.png", title=title)
         return summary
+
+
+def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim: int, *,
+                              seed: int, progress: bool, device: torch.device):
+    """Build, fit (batched over the ensemble) and freeze the potential described by
+    a recipe's ``potential`` config; ``None`` when ``cfg.kind == "none"``."""
+    from rlshape.models import make_potential
+
+    potential = make_potential(cfg.kind, observation_dim, action_dim, ensemble=cfg.ensemble,
+                               scale=cfg.scale, grad_penalty=cfg.grad_penalty)
+    if potential is not None:
+        fit_kwargs = {} if cfg.epochs is None else {"epochs": cfg.epochs}
+        potential.fit(demos, progress=progress, seed=seed, **fit_kwargs)
+        potential.to(device)
+    return potential
+
+
+def schedule_from_config(cfg: Any):
+    """Constant k, or linear decay to 0 from ``decay_start`` over ``decay_window``."""
+    from rlshape.schedules import ConstantSchedule, LinearDecaySchedule
+
+    if cfg.decay_start is None:
+        return ConstantSchedule(1.0)
+    return LinearDecaySchedule(1.0, int(cfg.decay_start), int(cfg.decay_window))
 
 
 def plot_learning_curve(rows: list[dict[str, float]], path: str | Path, title: str = "") -> None:
@@ -116,4 +159,5 @@ def plot_learning_curve(rows: list[dict[str, float]], path: str | Path, title: s
     plt.close(fig)
 
 
-__all__ = ["RunRecorder", "plot_learning_curve", "select_device"]
+__all__ = ["RunRecorder", "plot_learning_curve", "select_device", "fit_potential_from_config",
+           "schedule_from_config"]

@@ -6,10 +6,22 @@ from rlshape.data.buffers import (
     make_replay_buffer,
     mix_batches,
 )
+from rlshape.data.datasets import (
+    export_minari,
+    import_minari,
+    load_demos,
+    save_demos,
+    validate_demos,
+)
 from rlshape.data.nstep import TerminalAwareMultiStep, one_step
 from rlshape.data.replay import ShapingReplay
 
 __all__ = [
+    "save_demos",
+    "load_demos",
+    "validate_demos",
+    "export_minari",
+    "import_minari",
     "TerminalAwareMultiStep",
     "ShapingReplay",
     "one_step",

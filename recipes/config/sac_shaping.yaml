@@ -1,0 +1,55 @@
+# SAC + potential-based shaping from demonstrations (thesis §4.3 eq 4.8-4.11;
+# SAC + shaping was left as future work in the thesis).
+#   python recipes/sac_shaping.py potential.kind=gan seed=2
+defaults:
+  - env: reach2d
+  - _self_
+
+seed: 0
+device: auto
+progress: true
+
+demos:
+  episodes: ${env.demo_episodes}
+  quality: optimal
+  noise: 0.0
+
+potential:
+  kind: nf               # nf | gan | none
+  ensemble: 2
+  scale: 1.0
+  grad_penalty: null
+  epochs: null
+  decay_start: null
+  decay_window: null
+
+bc:
+  epochs: 200            # NLL pre-training of the stochastic actor (eq 4.14); 0 disables
+  batch_size: 128
+  lr: 1e-3
+
+sac:
+  gamma: ${env.gamma}
+  batch_size: 256
+  demo_batch_size: 128
+  hidden: [256, 256, 256]
+  actor_lr: 1e-3
+  critic_lr: 1e-3
+  alpha_lr: 3e-4
+  alpha_init: 0.1
+  tau: 0.05
+  buffer_size: 1000000
+  nstep: ${env.nstep}
+  nstep_buffer_size: 10000
+
+logger:
+  backends: auto
+
+hydra:
+  run:
+    dir: runs/sac_shaping/${env.name}/${now:%Y-%m-%d_%H-%M-%S}_${potential.kind}_seed${seed}
+  sweep:
+    dir: runs/sac_shaping/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

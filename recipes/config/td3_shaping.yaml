@@ -1,0 +1,58 @@
+# TD3 + potential-based shaping from demonstrations (thesis Algorithm 2).
+# Override anything from the command line, e.g.
+#   python recipes/td3_shaping.py env=reach2d potential.kind=gan potential.ensemble=4 seed=3
+defaults:
+  - env: reach2d
+  - _self_
+
+seed: 0
+device: auto             # auto = CUDA when present
+progress: true
+
+demos:
+  episodes: ${env.demo_episodes}
+  quality: optimal       # optimal | suboptimal
+  noise: 0.0             # std of Gaussian action noise in the demos
+
+potential:
+  kind: nf               # nf | gan | none (plain TD3, or TD3 + BC-init with bc.epochs > 0)
+  ensemble: 2            # K members, averaged (§4.4.4)
+  scale: 1.0             # k in eq 4.1 / 4.2
+  grad_penalty: null     # η (eq 3.30 / 3.33); null = the potential's default
+  epochs: null           # null = the potential's default (early stopping on a held-out split)
+  decay_start: null      # env step where k_t starts decaying linearly to 0 (§4.4.5); null = constant
+  decay_window: null     # env steps over which it reaches 0
+
+bc:
+  epochs: 200            # BC pre-training of the actor (§4.4.3); 0 disables it
+  batch_size: 128
+  lr: 1e-3
+
+td3:
+  gamma: ${env.gamma}
+  batch_size: 256
+  demo_batch_size: 128   # demo states added to each actor update (§4.4.2); 0 disables
+  hidden: [256, 256, 256]
+  actor_lr: 1e-3
+  critic_lr: 1e-3
+  tau: 0.05
+  policy_delay: 2
+  policy_noise: 0.2
+  noise_clip: 0.5
+  exploration_noise: 0.2 # Gaussian noise std, fraction of max action
+  random_action_prob: 0.2
+  buffer_size: 1000000
+  nstep: ${env.nstep}
+  nstep_buffer_size: 10000
+
+logger:
+  backends: auto         # csv always; tensorboard/wandb when installed (wandb needs WANDB_MODE or a key)
+
+hydra:
+  run:
+    dir: runs/td3_shaping/${env.name}/${now:%Y-%m-%d_%H-%M-%S}_${potential.kind}_seed${seed}
+  sweep:
+    dir: runs/td3_shaping/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,151 @@
+"""TD3 + potential-based reward shaping from demonstrations (thesis Algorithm 2).
+
+    python recipes/td3_shaping.py                       # Reach-2D, NF potential (K=2)
+    python recipes/td3_shaping.py potential.kind=gan    # GAN potential
+    python recipes/td3_shaping.py potential.kind=none   # TD3 + BC-init baseline
+    python recipes/td3_shaping.py potential.kind=none bc.epochs=0   # plain TD3
+    python recipes/td3_shaping.py env=peg3d seed=1 potential.scale=2
+
+Steps: demos → fit the potential(s) → BC-initialise the actor → TD3 on the shaped
+MDP with a TorchRL Collector, a 1-step (+ n-step) replay buffer, a demo buffer for
+the actor, soft target updates, and periodic deterministic evaluation. Writes
+``metrics.csv``, ``summary.json`` and ``learning_curve.png`` into the run folder.
+"""
+from __future__ import annotations
+
+import time
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector
+from torchrl.objectives import SoftUpdate, TD3Loss
+from tqdm.auto import tqdm
+
+from rlshape.data import ShapingReplay
+from rlshape.envs import expert_demos, make_env
+from rlshape.evaluation import evaluate
+from rlshape.models import make_critic, make_exploration_policy, make_td3_actor
+from rlshape.objectives import PotentialShapingLoss, pretrain_bc
+from rlshape.runs import RunRecorder, fit_potential_from_config, schedule_from_config, select_device
+
+
+@hydra.main(config_path="config", config_name="td3_shaping", version_base="1.3")
+def main(cfg: DictConfig) -> dict:
+    start_time = time.time()
+    run_dir = hydra.core.hydra_config.HydraConfig.get().runtime.output_dir
+    device = select_device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    recorder = RunRecorder(run_dir, OmegaConf.to_container(cfg, resolve=True),
+                           backends=cfg.logger.backends, exp_name="td3_shaping",
+                           optimal_return=cfg.env.optimal_return)
+
+    # 1. Environments and demonstrations
+    env = make_env(cfg.env.name, **cfg.env.kwargs)
+    env.set_seed(cfg.seed)
+    eval_env = make_env(cfg.env.name, **cfg.env.kwargs)
+    eval_env.set_seed(cfg.seed + 10_000)
+    action_spec = env.action_spec_unbatched.to(device)
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    act_dim = action_spec.shape[-1]
+    demos = expert_demos(cfg.env.name, cfg.demos.episodes, quality=cfg.demos.quality,
+                         noise=cfg.demos.noise, seed=cfg.seed, **cfg.env.kwargs)
+    print(f"{len(demos)} demo pairs from {cfg.demos.episodes} {cfg.demos.quality} episodes")
+
+    # 2. Shaping potential: fit K members (batched), then frozen
+    potential = fit_potential_from_config(cfg.potential, demos, obs_dim, act_dim,
+                                          seed=cfg.seed, progress=cfg.progress, device=device)
+    schedule = schedule_from_config(cfg.potential)  # k_t multiplier (§4.4.5)
+
+    # 3. Actor and critic; BC initialisation (eq 4.13)
+    actor = make_td3_actor(obs_dim, action_spec, cfg.td3.hidden, device=device)
+    critic = make_critic(obs_dim, act_dim, cfg.td3.hidden, device=device)
+    if cfg.bc.epochs > 0:
+        pretrain_bc(actor, demos.to(device), epochs=cfg.bc.epochs, batch_size=cfg.bc.batch_size,
+                    lr=cfg.bc.lr, criterion="mse", progress=cfg.progress, seed=cfg.seed)
+
+    # 4. Loss on the shaped MDP (eq 4.5-4.7), or stock TD3 without a potential
+    td3_kwargs = dict(actor_network=actor, qvalue_network=critic, action_spec=action_spec,
+                      policy_noise=cfg.td3.policy_noise, noise_clip=cfg.td3.noise_clip,
+                      loss_function="l2", num_qvalue_nets=2)
+    if potential is not None:
+        loss = PotentialShapingLoss(TD3Loss, potential=potential, scale=schedule, **td3_kwargs)
+    else:
+        loss = TD3Loss(**td3_kwargs)
+    loss.make_value_estimator(gamma=cfg.td3.gamma)
+    target_updater = SoftUpdate(loss, tau=cfg.td3.tau)
+    optim_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=cfg.td3.actor_lr)
+    optim_critic = torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=cfg.td3.critic_lr)
+
+    # 5. Replay: 1-step (+ n-step) buffer, demo buffer for the actor, cached Φ(s,a)
+    replay = ShapingReplay(
+        cfg.td3.buffer_size, cfg.td3.batch_size, gamma=cfg.td3.gamma, nstep=cfg.td3.nstep,
+        nstep_capacity=cfg.td3.nstep_buffer_size,
+        demos=demos if potential is not None else None,
+        demo_batch_size=cfg.td3.demo_batch_size, potential=potential, device=device,
+    )
+    policy = make_exploration_policy(actor, action_spec, noise_std=cfg.td3.exploration_noise,
+                                     random_prob=cfg.td3.random_action_prob, device=device)
+    collector = Collector(env, policy, frames_per_batch=cfg.env.frames_per_batch,
+                          total_frames=cfg.env.total_frames, device=device,
+                          init_random_frames=cfg.env.init_random_frames,
+                          auto_register_policy_transforms=True)
+
+    # 6. Training loop, with deterministic evaluations every env.eval_every steps
+    env_steps, num_updates, next_eval = 0, 0, 0
+
+    def run_eval() -> dict:
+        metrics = evaluate(eval_env, actor, num_episodes=cfg.env.eval_episodes,
+                           max_steps=cfg.env.horizon)
+        recorder.log_eval({"step": env_steps, "eval_success": metrics["success"],
+                           "eval_return": metrics["return"], "updates": num_updates,
+                           "wall_time_s": time.time() - start_time,
+                           "potential_scale": schedule(env_steps)})
+        return metrics
+
+    bar = tqdm(total=cfg.env.total_frames, desc="TD3+shaping" if potential else "TD3",
+               disable=not cfg.progress)
+    for data in collector:
+        if env_steps >= next_eval:  # evaluate the policy that collected this batch
+            metrics = run_eval()
+            bar.set_postfix(ret=f"{metrics['return']:.1f}", succ=f"{metrics['success']:.2f}")
+            next_eval += cfg.env.eval_every
+        env_steps += data.numel()
+        bar.update(data.numel())
+        replay.extend(data.to(device))
+        if potential is not None:
+            loss.set_step(env_steps)
+        for _ in range(cfg.env.updates_per_batch):
+            batch = replay.sample_critic()
+            loss_qvalue, _ = loss.value_loss(batch)
+            optim_critic.zero_grad()
+            loss_qvalue.backward()
+            optim_critic.step()
+            num_updates += 1
+            if num_updates % cfg.td3.policy_delay == 0:
+                states = replay.sample_actor(batch, actor.in_keys)
+                loss_actor, _ = loss.actor_loss(states)
+                optim_actor.zero_grad()
+                loss_actor.backward()
+                optim_actor.step()
+                target_updater.step()
+        recorder.log_scalars({"loss_qvalue": loss_qvalue.item()}, env_steps)
+    bar.close()
+    collector.shutdown()
+
+    metrics = run_eval()
+    summary = recorder.finish({
+        "final_eval_success": metrics["success"],
+        "final_eval_return": metrics["return"],
+        "env_steps": env_steps,
+        "updates": num_updates,
+        "wall_time_s": time.time() - start_time,
+        "run_dir": str(run_dir),
+    }, title=f"TD3+shaping ({cfg.potential.kind}) on {cfg.env.name}, seed {cfg.seed}")
+    print(f"final eval: success {metrics['success']:.2f}, return {metrics['return']:.2f}; "
+          f"{env_steps} env steps in {summary['wall_time_s']:.0f} s -> {run_dir}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
