@@ -122,7 +122,7 @@ def main(cfg: DictConfig) -> dict:
             loss_qvalue.backward()
             optim_critic.step()
             num_updates += 1
-            if num_updates % cfg.td3.policy_delay == 0:
+            if num_updates > cfg.td3.critic_warmup and num_updates % cfg.td3.policy_delay == 0:
                 states = replay.sample_actor(batch, actor.in_keys)
                 loss_actor, _ = loss.actor_loss(states)
                 optim_actor.zero_grad()

@@ -37,6 +37,7 @@ td3:
   critic_lr: 1e-3
   tau: 0.05
   policy_delay: 2
+  critic_warmup: 0       # critic-only updates before the actor starts learning
   policy_noise: 0.2
   noise_clip: 0.5
   exploration_noise: 0.2 # Gaussian noise std, fraction of max action

@@ -3,9 +3,7 @@
 * :class:`InputNormalizer` — demo mean/std normalisation of (s, a), clipped to
   ``±clip`` std (as the thesis's original code did, DESIGN §6). Its statistics are
   buffers, so they travel with ``state_dict``.
-* :class:`StackedMLP` — K independent copies of an MLP stored as stacked weights
-  ``[K, out, in]`` and evaluated with one batched matmul; this is what lets an
-  ensemble of K members (§4.4.4) train in one pass instead of K.
+* :mod:`.stacked` — K members stored as stacked weights, trained in one pass.
 * :class:`PotentialBase` — the TensorDictModule contract shared by every potential
   (``in_keys == ["observation", "action"]``, ``out_keys == ["potential"]``), the
   unscaled / scaled evaluation, input validation, and the fit loop (held-out split,
@@ -27,7 +25,7 @@ from torch import nn, Tensor
 from tqdm.auto import tqdm
 
 __all__ = [
-    "InputNormalizer", "PotentialBase", "StackedMLP", "StackedTrainer", "check_demos", "fit_stacked",
+    "InputNormalizer", "PotentialBase", "check_demos", "fit_stacked",
 ]
 
 _DEFAULT = object()  # sentinel: "use self.scale"
@@ -119,83 +117,6 @@ class InputNormalizer(nn.Module):
     def log_abs_det(self) -> Tensor:
         """log|det ∂x/∂(s,a)| = −Σ log σ (inside the clip box)."""
         return -(self.obs_scale.log().sum() + self.act_scale.log().sum())
-
-
-class StackedMLP(nn.Module):
-    """K independent MLPs with stacked weights, evaluated as ``x [K, B, in] → [K, B, out]``.
-
-    Built from K ``nn.Sequential`` stacks of ``nn.Linear`` (or zuko ``MaskedLinear``,
-    whose ``mask`` buffer is kept) and parameter-free activations; :meth:`write_back`
-    copies the trained weights into the original modules. Because the members'
-    parameters are disjoint slices and Adam is element-wise, one optimiser over the
-    stacked tensors trains the K members exactly as K separate optimisers would.
-    """
-
-    def __init__(self, members: Sequence[nn.Sequential]) -> None:
-        super().__init__()
-        first = members[0]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        self.masks: list[Tensor | None] = []
-        self.layers: list[tuple[str, Any]] = []
-        for i, layer in enumerate(first):
-            if isinstance(layer, nn.Linear):
-                w = torch.stack([m[i].weight.detach() for m in members]).clone()
-                b = torch.stack([m[i].bias.detach() for m in members]).clone()
-                self.weights.append(nn.Parameter(w))
-                self.biases.append(nn.Parameter(b))
-                self.masks.append(getattr(layer, "mask", None))
-                self.layers.append(("linear", len(self.weights) - 1))
-            elif not any(True for _ in layer.parameters()):
-                self.layers.append(("act", layer))
-            else:
-                raise TypeError(f"StackedMLP cannot stack layer {layer!r}")
-
-    def forward(self, x: Tensor) -> Tensor:
-        for kind, item in self.layers:
-            if kind == "act":
-                x = item(x)
-                continue
-            w, mask = self.weights[item], self.masks[item]
-            if mask is not None:
-                w = w * mask
-            x = torch.baddbmm(self.biases[item].unsqueeze(1), x, w.transpose(1, 2))
-        return x
-
-    @torch.no_grad()
-    def write_back(self, members: Sequence[nn.Sequential]) -> None:
-        j = 0
-        for i, layer in enumerate(members[0]):
-            if isinstance(layer, nn.Linear):
-                for k, m in enumerate(members):
-                    m[i].weight.copy_(self.weights[j][k])
-                    m[i].bias.copy_(self.biases[j][k])
-                j += 1
-
-
-class StackedTrainer:
-    """Owns the stacked parameters of K members during :func:`fit_stacked`.
-
-    Subclasses set ``self.params`` (tensors with leading dim K) and implement
-    ``step(x [K, B, D], gen) -> dict[str, Tensor[K]]`` (must contain "train_loss"),
-    ``val_loss(x [N, D], gen) -> Tensor[K]`` and ``write_back()``.
-    """
-
-    params: list[Tensor]
-
-    def snapshot(self) -> list[Tensor]:
-        return [p.detach().clone() for p in self.params]
-
-    @torch.no_grad()
-    def update_snapshot(self, state: list[Tensor], mask: Tensor) -> None:
-        for saved, p in zip(state, self.params):
-            m = mask.to(p.device)
-            saved[m] = p.detach()[m]
-
-    @torch.no_grad()
-    def restore(self, state: list[Tensor]) -> None:
-        for saved, p in zip(state, self.params):
-            p.copy_(saved)
 
 
 class PotentialBase(TensorDictModuleBase):

@@ -27,7 +27,8 @@ import torch
 import zuko
 from torch import Tensor
 
-from .base import PotentialBase, StackedMLP, StackedTrainer
+from .base import PotentialBase
+from .stacked import StackedMLP, StackedTrainer
 
 __all__ = ["FlowPotential"]
 

@@ -20,7 +20,8 @@ from typing import Sequence
 import torch
 from torch import nn, Tensor
 
-from .base import PotentialBase, StackedMLP, StackedTrainer
+from .base import PotentialBase
+from .stacked import StackedMLP, StackedTrainer
 
 __all__ = ["GANPotential"]
 

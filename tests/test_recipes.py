@@ -1,0 +1,90 @@
+"""End-to-end: the recipes learn Reach-2D (fixed seeds, budgets known to pass)."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_recipe(script: str, run_dir: Path, *overrides: str, timeout: int = 900) -> dict:
+    env = {**os.environ, "RL_WARNINGS": "False"}
+    cmd = [sys.executable, str(ROOT / "recipes" / script), "progress=false",
+           f"hydra.run.dir={run_dir}", *overrides]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    for name in ("metrics.csv", "summary.json", "learning_curve.png"):
+        assert (run_dir / name).exists(), name
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+def read_metrics(run_dir: Path) -> list[dict]:
+    with open(run_dir / "metrics.csv") as fh:
+        return list(csv.DictReader(fh))
+
+
+SMALL = ["td3.hidden=[64,64]", "bc.epochs=100", "potential.ensemble=2", "env.eval_episodes=1"]
+
+
+def test_td3_shaping_solves_reach2d_without_bc_init(tmp_path):
+    """TD3 + NF shaping from a random actor: reaches the optimal 7-step policy."""
+    summary = run_recipe("td3_shaping.py", tmp_path, *SMALL, "bc.epochs=0",
+                         "env.total_frames=8000", "seed=0")
+    assert summary["final_eval_success"] == 1.0
+    assert summary["final_eval_return"] == pytest.approx(-7.0)
+    rows = read_metrics(tmp_path)
+    assert float(rows[0]["eval_return"]) < -7.0  # it did have to learn it
+    assert set(rows[0]) >= {"step", "eval_success", "eval_return"}
+    assert summary["env_steps"] == 8000 and summary["config"]["potential"]["kind"] == "nf"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", ["td3_shaping.py"])
+def test_recipe_default_reaches_the_optimum(tmp_path, script):
+    """The main job with no arguments: eval success 1.0 and return -7."""
+    summary = run_recipe(script, tmp_path)
+    assert summary["final_eval_success"] == 1.0
+    assert summary["final_eval_return"] == pytest.approx(-7.0)
+    assert summary["steps_to_optimal"] is not None
+
+
+TINY = ["env.total_frames=400", "env.frames_per_batch=200", "env.updates_per_batch=2",
+        "env.eval_every=400", "env.eval_episodes=1", "potential.epochs=2", "bc.epochs=2",
+        "demos.episodes=2", "td3.hidden=[32]", "td3.batch_size=32", "td3.demo_batch_size=16"]
+
+
+@pytest.mark.parametrize("task", [
+    "reach2d",
+    pytest.param("peg2d", marks=pytest.mark.slow),
+    pytest.param("peg3d", marks=pytest.mark.slow),
+    pytest.param("fetch-pick-place", marks=pytest.mark.slow),
+    pytest.param("mw-button-press", marks=pytest.mark.slow),
+    pytest.param("mw-drawer-close", marks=pytest.mark.slow),
+    pytest.param("mw-hammer", marks=pytest.mark.slow),
+])
+def test_td3_recipe_smoke_on_each_task(tmp_path, task):
+    if task != "reach2d":
+        pytest.importorskip("mujoco")
+    summary = run_recipe("td3_shaping.py", tmp_path, f"env={task}", *TINY)
+    assert summary["env_steps"] == 400
+    assert 0.0 <= summary["final_eval_success"] <= 1.0
+    assert summary["config"]["env"]["name"] == task
+
+
+def test_sac_recipe_smoke(tmp_path):
+    summary = run_recipe("sac_shaping.py", tmp_path, *[o.replace("td3.", "sac.") for o in TINY])
+    assert summary["env_steps"] == 400 and "alpha" in read_metrics(tmp_path)[0]
+
+
+def test_recipe_rejects_an_unknown_task(tmp_path):
+    cmd = [sys.executable, str(ROOT / "recipes" / "td3_shaping.py"), "env=reach3d",
+           f"hydra.run.dir={tmp_path}"]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert "reach3d" in proc.stderr + proc.stdout
