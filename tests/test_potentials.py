@@ -19,7 +19,7 @@ from rlshape.potentials import (
     plot_potential_vs_noise,
     potential_vs_noise,
 )
-from rlshape.potentials.base import StackedMLP
+from rlshape.potentials.stacked import StackedMLP
 
 SIGMAS = [0.0, 0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 1.0, 2.0, 4.0]
 # far enough that (nearly) every perturbed input sits on the ±5-std clip box
