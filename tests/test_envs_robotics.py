@@ -134,7 +134,10 @@ def test_peg2d_is_planar():
     env = make_env("peg2d", seed=0)
     y0 = env.reset()["observation"][1]
     rollout = env.rollout(10, break_when_any_done=False)  # random actions, y included
-    torch.testing.assert_close(rollout["next", "observation"][:, 1], y0.expand(10), atol=1e-4, rtol=0)
+    # the y action is zeroed and the mocap target kept at the start y; the Fetch arm
+    # (7 joints behind a soft mocap weld) still sways < 1 mm in y while it moves in
+    # x-z, far inside the hole's 1 cm clearance
+    torch.testing.assert_close(rollout["next", "observation"][:, 1], y0.expand(10), atol=2e-3, rtol=0)
     demos = expert_demos("peg2d", 2)
     assert (demos["action"][:, 1] == 0).all()
     assert peg.GOAL[1] == pytest.approx(float(y0))
@@ -156,6 +159,33 @@ def test_peg_action_scale_and_gripper_channel_ignored():
     for _ in range(20):  # the mocap target is clipped to the workspace
         obs, *_ = gym_env.step(np.array([0.0, 0.0, 1.0, 0.0]))
     assert obs[2] <= peg.WORKSPACE_HIGH[2] + 1e-3
+
+
+def test_peg_scene_is_the_fetch_robot_with_a_peg_and_a_hole():
+    import mujoco
+
+    from rlshape.envs import peg
+
+    gym_env = peg.PegInsertionGymEnv(planar=True)  # starts level with the hole in y
+    base = gym_env.unwrapped
+    model = gym_env.model
+    assert isinstance(base, peg.MujocoFetchEnv) and base.n_substeps == 20
+    assert model.opt.timestep == pytest.approx(0.002)
+    # the gymnasium-robotics Fetch robot: its arm joints, mocap body and mocap weld
+    for joint in ("robot0:shoulder_pan_joint", "robot0:elbow_flex_joint", "robot0:wrist_roll_joint"):
+        assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint) >= 0
+    assert model.nmocap == 1 and model.body("robot0:mocap").mocapid[0] == 0
+    hand = model.body("robot0:gripper_link").id
+    assert model.body("peg").parentid[0] == hand  # the peg is rigidly part of the gripper
+    gym_env.reset(seed=0)
+    # the hole's walls stop the peg: pushing straight at them from the start height
+    # leaves the peg's face at the wall's outer face (x = 1.24, < 3 mm penetration)
+    for _ in range(8):
+        gym_env.step(np.array([1.0, 0.0, 0.0, 0.0]))
+    tip = gym_env.data.site_xpos[model.site("peg_tip").id]
+    assert tip[2] < peg.WALL_TOP and tip[0] + 0.015 < peg.GOAL[0] - 0.06 + 3e-3
+    assert not gym_env.is_success()
+    gym_env.close()
 
 
 def test_fetch_goal_is_fixed_on_table():
