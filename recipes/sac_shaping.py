@@ -64,7 +64,8 @@ def main(cfg: DictConfig) -> dict:
 
     # 4. SAC loss on the shaped MDP (eq 4.8-4.11)
     sac_kwargs = dict(actor_network=actor, qvalue_network=critic, num_qvalue_nets=2,
-                      loss_function="l2", alpha_init=cfg.sac.alpha_init, action_spec=action_spec)
+                      loss_function="l2", alpha_init=cfg.sac.alpha_init,
+                      fixed_alpha=cfg.sac.fixed_alpha, action_spec=action_spec)
     if potential is not None:
         loss = PotentialShapingLoss(SACLoss, potential=potential, scale=schedule, **sac_kwargs)
     else:
@@ -73,7 +74,7 @@ def main(cfg: DictConfig) -> dict:
     target_updater = SoftUpdate(loss, tau=cfg.sac.tau)
     optim_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=cfg.sac.actor_lr)
     optim_critic = torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=cfg.sac.critic_lr)
-    optim_alpha = torch.optim.Adam([loss.log_alpha], lr=cfg.sac.alpha_lr)
+    optim_alpha = None if cfg.sac.fixed_alpha else torch.optim.Adam([loss.log_alpha], lr=cfg.sac.alpha_lr)
 
     # 5. Replay buffers and collector (the stochastic actor explores by itself)
     replay = ShapingReplay(
@@ -122,10 +123,11 @@ def main(cfg: DictConfig) -> dict:
             optim_actor.zero_grad()
             loss_actor.backward()
             optim_actor.step()
-            loss_alpha = loss.alpha_loss(meta["log_prob"]).mean()
-            optim_alpha.zero_grad()
-            loss_alpha.backward()
-            optim_alpha.step()
+            if not cfg.sac.fixed_alpha:  # automatic entropy tuning
+                loss_alpha = loss.alpha_loss(meta["log_prob"]).mean()
+                optim_alpha.zero_grad()
+                loss_alpha.backward()
+                optim_alpha.step()
             target_updater.step()
             num_updates += 1
         recorder.log_scalars({"loss_qvalue": loss_qvalue.item(), "loss_actor": loss_actor.item()},

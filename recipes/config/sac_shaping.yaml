@@ -37,6 +37,7 @@ sac:
   critic_lr: 1e-3
   alpha_lr: 3e-4
   alpha_init: 0.1
+  fixed_alpha: false     # true keeps alpha at alpha_init (no entropy tuning)
   tau: 0.05
   buffer_size: 1000000
   nstep: ${env.nstep}
