@@ -22,7 +22,7 @@ only when their task is requested.
 from __future__ import annotations
 
 import importlib
-from typing import Any, Callable
+from typing import Any
 
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase

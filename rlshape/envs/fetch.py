@@ -26,10 +26,9 @@ import gymnasium as gym
 import gymnasium_robotics
 import numpy as np
 import torch
-from tensordict import TensorDictBase
 
 from rlshape.envs._rollout import collect_demos
-from rlshape.envs.gym_utils import SelectObservation, add_action_noise, wrap_gym
+from rlshape.envs.gym_utils import SelectObservation, noisy_expert_policy, wrap_gym
 
 gym.register_envs(gymnasium_robotics)
 
@@ -134,14 +133,10 @@ def expert_demos(
     env = make(horizon=horizon, goal=goal, append_goal=append_goal, seed=seed)
     rng = np.random.default_rng(seed)
 
-    def policy(td: TensorDictBase) -> TensorDictBase:
-        if progress is not None and int(td["step_count"].reshape(-1)[0]) == 0:
-            progress()
-        o = td["observation"].numpy().astype(np.float64)
-        if obs_noise > 0:
-            o = o + rng.normal(0.0, obs_noise, size=o.shape)
-        action = torch.as_tensor(expert_action(o[:OBS_DIM], quality, goal), dtype=torch.float32)
-        return td.set("action", add_action_noise(action, noise, rng))
+    policy = noisy_expert_policy(
+        lambda o, step: expert_action(o[:OBS_DIM], quality, goal),
+        noise=noise, obs_noise=obs_noise, rng=rng, progress=progress,
+    )
 
     demos, rate = collect_demos(
         env, policy, num_episodes, max_steps=horizon, only_success=only_success

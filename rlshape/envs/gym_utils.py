@@ -12,13 +12,13 @@ so ``("next", "reward")`` is in {-1, 0} (float32, ``[*B, 1]``) and
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.data import Bounded, Composite
 from torchrl.envs import Compose, StepCounter, TransformedEnv
 from torchrl.envs.gym_like import BaseInfoDictReader
 from torchrl.envs.libs.gym import GymWrapper
@@ -144,7 +144,41 @@ def add_action_noise(action: torch.Tensor, noise: float, generator: np.random.Ge
     return action.clamp(low, high)
 
 
+def noisy_expert_policy(
+    expert: Callable[[np.ndarray, int], Any],
+    *,
+    noise: float,
+    obs_noise: float,
+    rng: np.random.Generator,
+    progress: Callable[[], None] | None = None,
+    after_noise: Callable[[torch.Tensor], torch.Tensor] | None = None,
+) -> Callable[[TensorDictBase], TensorDictBase]:
+    """A TensorDict policy around a scripted ``expert(obs, step) -> action``.
+
+    Gaussian noise of std ``obs_noise`` perturbs the expert's inputs (measurement
+    noise) and of std ``noise`` its actions (actuation noise, thesis §5.3);
+    ``after_noise`` post-processes the noisy action (e.g. zero a locked axis);
+    ``progress`` is called at the start of every episode (the CLI's bar).
+    """
+
+    def policy(td: TensorDictBase) -> TensorDictBase:
+        step = int(td.get("step_count", torch.zeros(1)).reshape(-1)[0])
+        if step == 0 and progress is not None:
+            progress()
+        o = td["observation"].numpy().astype(np.float64)
+        if obs_noise > 0:
+            o = o + rng.normal(0.0, obs_noise, size=o.shape)
+        action = torch.as_tensor(expert(o, step), dtype=torch.float32)
+        action = add_action_noise(action, noise, rng)
+        if after_noise is not None:
+            action = after_noise(action)
+        return td.set("action", action)
+
+    return policy
+
+
 __all__ = [
+    "noisy_expert_policy",
     "SUCCESS_KEY",
     "SuccessInfoReader",
     "SparseSuccessReward",

@@ -28,10 +28,9 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import torch
-from tensordict import TensorDictBase
 
 from rlshape.envs._rollout import collect_demos
-from rlshape.envs.gym_utils import SelectObservation, add_action_noise, wrap_gym
+from rlshape.envs.gym_utils import SelectObservation, noisy_expert_policy, wrap_gym
 
 import metaworld  # noqa: F401  (registers the "Meta-World/*" gym ids)
 import metaworld.policies as _mw_policies
@@ -137,23 +136,18 @@ def expert_demos(
     expert = scripted_policy(task)
     rng = np.random.default_rng(seed)
 
-    def policy(td: TensorDictBase) -> TensorDictBase:
-        step = int(td.get("step_count", torch.zeros(1)).reshape(-1)[0])
-        if step == 0 and progress is not None:
-            progress()  # one more attempted episode
-        o = td["observation"].numpy().astype(np.float64)
-        if obs_noise > 0:
-            o = o + rng.normal(0.0, obs_noise, size=o.shape)
+    def act(o: np.ndarray, step: int) -> torch.Tensor:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=_POLICY_WARNING)
-            raw = expert.get_action(o)
-        action = torch.as_tensor(raw, dtype=torch.float32)
+            action = torch.as_tensor(expert.get_action(o), dtype=torch.float32)
         if quality == "suboptimal":
             if step < DETOUR_STEPS:
                 action[:3] = torch.tensor([0.0, 0.0, 1.0])
             else:
                 action[:3] = action[:3] * SUBOPTIMAL_SPEED.get(task, 0.5)
-        return td.set("action", add_action_noise(action, noise, rng))
+        return action
+
+    policy = noisy_expert_policy(act, noise=noise, obs_noise=obs_noise, rng=rng, progress=progress)
 
     demos, rate = collect_demos(
         env, policy, num_episodes, max_steps=horizon, only_success=only_success

@@ -56,10 +56,9 @@ import mujoco
 import numpy as np
 import torch
 from gymnasium_robotics.envs.fetch import MujocoFetchEnv
-from tensordict import TensorDictBase
 
 from rlshape.envs._rollout import collect_demos
-from rlshape.envs.gym_utils import add_action_noise, wrap_gym
+from rlshape.envs.gym_utils import noisy_expert_policy, wrap_gym
 
 HORIZON = 40
 N_SUBSTEPS = 20
@@ -372,18 +371,15 @@ def expert_demos(
     env = make(planar=planar, horizon=horizon, start_noise=start_noise, seed=seed)
     rng = np.random.default_rng(seed)
 
-    def policy(td: TensorDictBase) -> TensorDictBase:
-        if progress is not None and int(td["step_count"].reshape(-1)[0]) == 0:
-            progress()
-        o = td["observation"].numpy().astype(np.float64)
-        if obs_noise > 0:
-            o = o + rng.normal(0.0, obs_noise, size=o.shape)
-        action = torch.as_tensor(expert_action(o, quality, lift=lift, planar=planar),
-                                 dtype=torch.float32)
-        action = add_action_noise(action, noise, rng)
+    def lock_y(action: torch.Tensor) -> torch.Tensor:
         if planar:
             action[1] = 0.0
-        return td.set("action", action)
+        return action
+
+    policy = noisy_expert_policy(
+        lambda o, step: expert_action(o, quality, lift=lift, planar=planar),
+        noise=noise, obs_noise=obs_noise, rng=rng, progress=progress, after_noise=lock_y,
+    )
 
     demos, rate = collect_demos(
         env, policy, num_episodes, max_steps=horizon, only_success=only_success
