@@ -36,7 +36,7 @@ sac:
   actor_lr: 1e-3
   critic_lr: 1e-3
   alpha_lr: 3e-4
-  alpha_init: 0.1
+  alpha_init: 0.01       # 0.1 washed out the sparse reward on Reach-2D (eval collapsed to -14 by 4k steps)
   fixed_alpha: false     # true keeps alpha at alpha_init (no entropy tuning)
   tau: 0.05
   buffer_size: 1000000
