@@ -156,12 +156,14 @@ def test_phi_once_for_all_critic_copies_gives_the_same_losses():
         torch.testing.assert_close(fast[key], slow[key])
 
 
-def test_rejects_a_trainable_potential_and_a_non_loss_class():
+def test_freezes_a_trainable_potential_and_rejects_a_non_loss_class():
     potential = linear_potential(W, C)
     potential.module.w.requires_grad_(True)
-    with pytest.raises(ValueError, match="frozen"):
+    potential.train()
+    with pytest.warns(UserWarning, match="freezes"):
         PotentialShapingLoss(TD3Loss, actor_network=scaled_actor(), qvalue_network=zero_critic(),
                              potential=potential, action_spec=SPEC)
+    assert not potential.module.w.requires_grad and not potential.training
     with pytest.raises(TypeError, match="TorchRL loss class"):
         PotentialShapingLoss(object, actor_network=scaled_actor(), qvalue_network=zero_critic(),
                              potential=linear_potential(W, C))

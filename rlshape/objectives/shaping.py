@@ -26,6 +26,7 @@ critic and otherwise leaves the loss untouched. Two pitfalls are handled here:
 """
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import torch
@@ -159,10 +160,12 @@ class PotentialShapingLoss(LossModule):
                 f"{qvalue_network.in_keys} do not provide"
             )
         if any(p.requires_grad for p in potential.parameters()):
-            raise ValueError(
-                "the potential must be frozen before shaping (fit() freezes it; or call "
-                "potential.requires_grad_(False).eval())"
+            warnings.warn(
+                "the potential has trainable parameters; PotentialShapingLoss freezes it "
+                "(requires_grad=False, eval mode): Φ must stay fixed during RL (§4.3)",
+                UserWarning, stacklevel=3,
             )
+        potential.requires_grad_(False).eval()
         shared = _Shared(potential, make_schedule(scale))
         shaped = ShapedQValue(qvalue_network, shared, cache_key)
         # set before the base __init__, which calls our _make_vmap
