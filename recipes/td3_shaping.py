@@ -4,6 +4,8 @@
     python recipes/td3_shaping.py potential.kind=gan    # GAN potential
     python recipes/td3_shaping.py potential.kind=none   # TD3 + BC-init baseline
     python recipes/td3_shaping.py potential.kind=none bc.epochs=0   # plain TD3
+    python recipes/td3_shaping.py potential.kind=none td3.bc_lambda=0.01 [td3.q_filter=true]
+                                                        # TD3+BC(λ) (+ Q-filter), eq 5.1
     python recipes/td3_shaping.py env=peg3d seed=1 potential.scale=2
 
 Steps: demos → fit the potential(s) → BC-initialise the actor → TD3 on the shaped
@@ -26,7 +28,7 @@ from rlshape.data import ShapingReplay
 from rlshape.envs import expert_demos, make_env
 from rlshape.evaluation import evaluate
 from rlshape.models import make_critic, make_exploration_policy, make_td3_actor
-from rlshape.objectives import PotentialShapingLoss, pretrain_bc
+from rlshape.objectives import PotentialShapingLoss, pretrain_bc, td3_bc_actor_loss
 from rlshape.runs import RunRecorder, fit_potential_from_config, schedule_from_config, select_device
 
 
@@ -78,10 +80,11 @@ def main(cfg: DictConfig) -> dict:
     optim_critic = torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=cfg.td3.critic_lr)
 
     # 5. Replay: 1-step (+ n-step) buffer, demo buffer for the actor, cached Φ(s,a)
+    hybrid = cfg.td3.bc_lambda is not None  # the TD3+BC(λ) baseline's BC term needs demos
     replay = ShapingReplay(
         cfg.td3.buffer_size, cfg.td3.batch_size, gamma=cfg.td3.gamma, nstep=cfg.td3.nstep,
         nstep_capacity=cfg.td3.nstep_buffer_size,
-        demos=demos if potential is not None else None,
+        demos=demos if potential is not None or hybrid else None,
         demo_batch_size=cfg.td3.demo_batch_size, potential=potential, device=device,
     )
     policy = make_exploration_policy(actor, action_spec, noise_std=cfg.td3.exploration_noise,
@@ -123,8 +126,12 @@ def main(cfg: DictConfig) -> dict:
             optim_critic.step()
             num_updates += 1
             if num_updates > cfg.td3.critic_warmup and num_updates % cfg.td3.policy_delay == 0:
-                states = replay.sample_actor(batch, actor.in_keys)
-                loss_actor, _ = loss.actor_loss(states)
+                if hybrid:  # λ·J_TD3 on RL states + J_BC on demo pairs (eq 5.1)
+                    loss_actor, _ = td3_bc_actor_loss(
+                        loss, batch.select(*actor.in_keys), replay.sample_demos(),
+                        bc_lambda=cfg.td3.bc_lambda, q_filter=cfg.td3.q_filter)
+                else:  # −(Q̃ + Φ) on RL and demo states (eq 4.7, §4.4.2)
+                    loss_actor, _ = loss.actor_loss(replay.sample_actor(batch, actor.in_keys))
                 optim_actor.zero_grad()
                 loss_actor.backward()
                 optim_actor.step()

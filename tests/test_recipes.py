@@ -79,6 +79,13 @@ def test_td3_recipe_smoke_on_each_task(tmp_path, task):
     assert summary["config"]["env"]["name"] == task
 
 
+@pytest.mark.parametrize("q_filter", ["false", "true"])
+def test_td3_bc_hybrid_baseline_smoke(tmp_path, q_filter):
+    summary = run_recipe("td3_shaping.py", tmp_path, *TINY, "potential.kind=none",
+                         "td3.bc_lambda=0.01", f"td3.q_filter={q_filter}")
+    assert summary["env_steps"] == 400 and summary["config"]["td3"]["bc_lambda"] == 0.01
+
+
 def test_sac_recipe_smoke(tmp_path):
     summary = run_recipe("sac_shaping.py", tmp_path, *[o.replace("td3.", "sac.") for o in TINY])
     assert summary["env_steps"] == 400 and "alpha" in read_metrics(tmp_path)[0]

@@ -218,3 +218,30 @@ def _as_total(params):
 
     inner = params["critic", "module"]
     return TensorDict({"module": {"critic": inner.to_dict()}}, batch_size=params.batch_size)
+
+
+@pytest.mark.parametrize("q_filter", [False, True])
+def test_td3_bc_hybrid_matches_eq_5_1(q_filter):
+    from tensordict import TensorDict
+
+    from rlshape.objectives import td3_bc_actor_loss
+
+    stock = TD3Loss(actor_network=scaled_actor(0.5), qvalue_network=zero_critic(),
+                    action_spec=SPEC, loss_function="l2")
+    # critic Q(s, a) = a1: the filter keeps demo pairs whose a1 beats π(s)_1
+    for copy in range(2):
+        stock.qvalue_network_params["module", "lin", "weight"].data[copy] = torch.tensor([[0.0, 0.0, 1.0, 0.0]])
+    states = transitions(4)
+    demo_s = torch.tensor([[0.5, 0.5], [-0.5, 0.2], [0.9, -0.9]])
+    demo_a = torch.tensor([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]])
+    demos = TensorDict({"observation": demo_s, "action": demo_a}, [3])
+    out, meta = td3_bc_actor_loss(stock, states, demos, bc_lambda=0.1, q_filter=q_filter)
+    pi_states = torch.tanh(0.5 * states["observation"])
+    j_td3 = -pi_states[:, 0].mean()
+    pi_demo = torch.tanh(0.5 * demo_s)
+    err = ((pi_demo - demo_a) ** 2).sum(-1)
+    if q_filter:
+        err = err * (demo_a[:, 0] > pi_demo[:, 0]).float()
+    torch.testing.assert_close(out, 0.1 * j_td3 + err.mean())
+    # π(s_d)_1 = tanh(0.25), tanh(-0.25), tanh(0.45): only the first demo's a1 = 1 beats it
+    assert meta["q_filter_fraction"].item() == pytest.approx(1 / 3 if q_filter else 1.0)

@@ -38,6 +38,8 @@ td3:
   tau: 0.05
   policy_delay: 2
   critic_warmup: 0       # critic-only updates before the actor starts learning
+  bc_lambda: null        # set (e.g. 0.01) for the TD3+BC(λ) baseline of eq 5.1 (with potential.kind=none)
+  q_filter: false        # with bc_lambda: BC only where Q(s,a_demo) > Q(s,π(s))
   policy_noise: 0.2
   noise_clip: 0.5
   exploration_noise: 0.2 # Gaussian noise std, fraction of max action

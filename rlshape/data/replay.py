@@ -87,6 +87,12 @@ class ShapingReplay:
             return mix_batches(batch, self.nstep_buffer.sample())
         return mix_batches(batch)
 
+    def sample_demos(self) -> TensorDictBase:
+        """A batch of demonstration ``(s, a)`` pairs (for BC terms)."""
+        if self.demo_buffer is None:
+            raise ValueError("this ShapingReplay holds no demonstrations (demos=None)")
+        return self.demo_buffer.sample()
+
     def sample_actor(self, rl_batch: TensorDictBase, keys: list) -> TensorDictBase:
         """Actor states: those of ``rl_batch`` plus a demo batch (if demos are set)."""
         demo = self.demo_buffer.sample() if self.demo_buffer is not None else None

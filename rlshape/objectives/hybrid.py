@@ -1,0 +1,61 @@
+"""The hybrid RL + BC baselines of thesis §5.1: TD3+BC(λ) and TD3+BC+Q-filter.
+
+* TD3+BC (eq 5.1): ``J = λ·J_TD3 + J_BC`` with ``J_TD3 = −Q(s, π(s))`` over RL
+  states and ``J_BC = ‖π(s_d) − a_d‖²`` (eq 4.13) over demonstration pairs.
+* Q-filter (Nair et al.): the BC term only where the critic prefers the
+  demonstrated action, ``Q(s_d, a_d) > Q(s_d, π(s_d))``.
+
+These bias the policy towards the demonstrations (the thesis's point of
+comparison); shaping (:class:`~rlshape.objectives.PotentialShapingLoss`) does not.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.objectives import TD3Loss
+
+
+def td3_bc_actor_loss(
+    loss: TD3Loss,
+    states: TensorDictBase,
+    demos: TensorDictBase,
+    *,
+    bc_lambda: float,
+    q_filter: bool = False,
+    action_key: str = "action",
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """``λ·J_TD3(states) + J_BC(demos)`` (eq 5.1), optionally Q-filtered.
+
+    Args:
+        loss: the TD3 loss whose actor and (first) critic are used.
+        states: RL states for the TD3 term (``"observation"``).
+        demos: demonstration pairs (``"observation"``, ``"action"``) for the BC term.
+        bc_lambda: λ, the weight of the TD3 objective (thesis: 1e-1 … 1e-4).
+        q_filter: keep the BC term only where ``Q(s_d, a_d) > Q(s_d, π(s_d))``.
+
+    Returns:
+        the loss and ``{"loss_td3", "loss_bc", "q_filter_fraction"}``.
+    """
+    if bc_lambda < 0:
+        raise ValueError(f"bc_lambda must be >= 0, got {bc_lambda}")
+    loss_td3, _ = loss.actor_loss(states)
+    obs = demos.select(*loss.actor_network.in_keys)
+    with loss.actor_network_params.to_module(loss.actor_network):
+        pred = loss.actor_network(obs.clone()).get(action_key)
+    error = (pred - demos.get(action_key)).pow(2).sum(-1)
+    keep = torch.ones_like(error)
+    if q_filter:
+        with torch.no_grad(), loss.qvalue_network_params[0].to_module(loss.qvalue_network):
+            critic_keys = loss.qvalue_network.in_keys
+            q_demo = loss.qvalue_network(demos.select(*critic_keys, strict=False).clone())
+            q_pi = loss.qvalue_network(obs.clone().set(action_key, pred.detach()))
+            key = loss.tensor_keys.state_action_value
+            keep = (q_demo.get(key) > q_pi.get(key)).reshape(error.shape).to(error.dtype)
+    loss_bc = (error * keep).mean()
+    return bc_lambda * loss_td3 + loss_bc, {
+        "loss_td3": loss_td3.detach(), "loss_bc": loss_bc.detach(),
+        "q_filter_fraction": keep.mean().detach(),
+    }
+
+
+__all__ = ["td3_bc_actor_loss"]
