@@ -21,11 +21,16 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from tqdm.auto import tqdm
 
 from rlshape.data import ShapingReplay
-from rlshape.envs import expert_demos, make_env
 from rlshape.evaluation import evaluate
 from rlshape.models import make_critic, make_sac_actor
 from rlshape.objectives import PotentialShapingLoss, pretrain_bc
-from rlshape.runs import RunRecorder, fit_potential_from_config, schedule_from_config, select_device
+from rlshape.runs import (
+    RunRecorder,
+    fit_potential_from_config,
+    make_task,
+    schedule_from_config,
+    select_device,
+)
 
 
 @hydra.main(config_path="config", config_name="sac_shaping", version_base="1.3")
@@ -39,15 +44,9 @@ def main(cfg: DictConfig) -> dict:
                            optimal_return=cfg.env.optimal_return)
 
     # 1. Environments and demonstrations
-    env = make_env(cfg.env.name, **cfg.env.kwargs)
-    env.set_seed(cfg.seed)
-    eval_env = make_env(cfg.env.name, **cfg.env.kwargs)
-    eval_env.set_seed(cfg.seed + 10_000)
-    action_spec = env.action_spec_unbatched.to(device)
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    act_dim = action_spec.shape[-1]
-    demos = expert_demos(cfg.env.name, cfg.demos.episodes, quality=cfg.demos.quality,
-                         noise=cfg.demos.noise, seed=cfg.seed, **cfg.env.kwargs)
+    task = make_task(cfg, device)
+    env, eval_env, demos, action_spec = task.env, task.eval_env, task.demos, task.action_spec
+    obs_dim, act_dim = task.observation_dim, task.action_dim
 
     # 2. Shaping potential (fitted, frozen) and its scale schedule
     potential = fit_potential_from_config(cfg.potential, demos, obs_dim, act_dim,
@@ -135,17 +134,12 @@ def main(cfg: DictConfig) -> dict:
     bar.close()
     collector.shutdown()
 
-    metrics = run_eval()
+    run_eval()
     summary = recorder.finish({
-        "final_eval_success": metrics["success"],
-        "final_eval_return": metrics["return"],
         "env_steps": env_steps,
         "updates": num_updates,
         "wall_time_s": time.time() - start_time,
-        "run_dir": str(run_dir),
     }, title=f"SAC+shaping ({cfg.potential.kind}) on {cfg.env.name}, seed {cfg.seed}")
-    print(f"final eval: success {metrics['success']:.2f}, return {metrics['return']:.2f}; "
-          f"{env_steps} env steps in {summary['wall_time_s']:.0f} s -> {run_dir}")
     return summary
 
 

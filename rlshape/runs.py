@@ -8,6 +8,7 @@ import csv
 import importlib.util
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -100,14 +101,53 @@ class RunRecorder:
             writer.writerows(self.rows)
 
     def finish(self, summary: dict[str, Any], title: str = "") -> dict[str, Any]:
-        """Write ``summary.json`` (``summary``, ``steps_to_optimal`` and the config)
-        and ``learning_curve.png``."""
-        summary = {**summary, "steps_to_optimal": self.steps_to_optimal, "config": self.config}
+        """Write ``summary.json`` (``summary``, the last evaluation as
+        ``final_eval_success`` / ``final_eval_return``, ``steps_to_optimal``, the run
+        folder and the config) and ``learning_curve.png``; print a one-line result."""
+        last = self.rows[-1] if self.rows else {}
+        summary = {"final_eval_success": last.get("eval_success"),
+                   "final_eval_return": last.get("eval_return"), **summary,
+                   "steps_to_optimal": self.steps_to_optimal, "run_dir": str(self.run_dir),
+                   "config": self.config}
         with open(self.run_dir / "summary.json", "w") as fh:
             json.dump(summary, fh, indent=2, default=str)
         if self.rows:
             plot_learning_curve(self.rows, self.run_dir / "learning_curve.png", title=title)
+        wall = summary.get("wall_time_s")
+        print(f"final eval: success {summary['final_eval_success']}, return "
+              f"{summary['final_eval_return']}; {summary.get('env_steps')} env steps"
+              f"{f' in {wall:.0f} s' if wall is not None else ''} -> {self.run_dir}")
         return summary
+
+
+@dataclass
+class Task:
+    """A recipe's training env, evaluation env and demonstrations."""
+
+    env: Any
+    eval_env: Any
+    action_spec: Any
+    observation_dim: int
+    action_dim: int
+    demos: Any
+
+
+def make_task(cfg: Any, device: torch.device) -> Task:
+    """Build the envs of ``cfg.env`` (seeded from ``cfg.seed``; the evaluation env
+    with a different seed) and roll the scripted expert for ``cfg.demos``."""
+    from rlshape.envs import expert_demos, make_env
+
+    env = make_env(cfg.env.name, **cfg.env.kwargs)
+    env.set_seed(cfg.seed)
+    eval_env = make_env(cfg.env.name, **cfg.env.kwargs)
+    eval_env.set_seed(cfg.seed + 10_000)
+    action_spec = env.action_spec_unbatched.to(device)
+    demos = expert_demos(cfg.env.name, cfg.demos.episodes, quality=cfg.demos.quality,
+                         noise=cfg.demos.noise, seed=cfg.seed, **cfg.env.kwargs)
+    print(f"{cfg.env.name}: {demos.shape[0]} demo pairs from {cfg.demos.episodes} "
+          f"{cfg.demos.quality} episodes")
+    return Task(env, eval_env, action_spec, env.observation_spec["observation"].shape[-1],
+                action_spec.shape[-1], demos)
 
 
 def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim: int, *,
@@ -159,5 +199,5 @@ def plot_learning_curve(rows: list[dict[str, float]], path: str | Path, title: s
     plt.close(fig)
 
 
-__all__ = ["RunRecorder", "plot_learning_curve", "select_device", "fit_potential_from_config",
-           "schedule_from_config"]
+__all__ = ["RunRecorder", "Task", "make_task", "plot_learning_curve", "select_device",
+           "fit_potential_from_config", "schedule_from_config"]
