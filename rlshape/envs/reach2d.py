@@ -95,13 +95,14 @@ class Reach2DEnv(EnvBase):
         return TensorDict(
             {
                 "observation": self._position.clone(),
-                **self._flags(self._position, terminated_only=False),
+                **self._flags(self._position),
             },
             batch_size=bs,
             device=self.device,
         )
 
-    def _flags(self, position: torch.Tensor, terminated_only: bool) -> dict:
+    def _flags(self, position: torch.Tensor) -> dict:
+        """Done flags (never terminated: the task is to reach *and stay*) and success."""
         inside = self.is_inside(position)
         false = torch.zeros_like(inside)
         return {"done": false, "terminated": false, "truncated": false, "is_success": inside}
@@ -117,7 +118,7 @@ class Reach2DEnv(EnvBase):
         if not torch.isfinite(action).all():
             raise ValueError("Reach-2D received a non-finite (NaN/inf) action")
         self._position = self._position + self.step_size * action.clamp(-1.0, 1.0)
-        flags = self._flags(self._position, terminated_only=True)
+        flags = self._flags(self._position)
         reward = flags["is_success"].to(torch.float32) - 1.0
         return TensorDict(
             {"observation": self._position.clone(), "reward": reward, **flags},
