@@ -1,6 +1,7 @@
 """SAC + potential-based reward shaping from demonstrations (thesis eq 4.8-4.11).
 
-    python recipes/sac_shaping.py                       # Reach-2D, NF potential (K=2)
+    python recipes/sac_shaping.py                       # Reach-2D, GAN potential (K=2)
+    python recipes/sac_shaping.py potential.kind=nf     # NF potential
     python recipes/sac_shaping.py potential.kind=none   # SAC + BC-init baseline
 
 Same library parts as ``td3_shaping.py``: demos → fitted, frozen potential → NLL
