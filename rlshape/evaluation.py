@@ -6,6 +6,8 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from rlshape.envs._rollout import split_episodes
+
 
 @torch.no_grad()
 def evaluate(
@@ -26,19 +28,12 @@ def evaluate(
         "length": mean steps spent outside the goal set}``.
     """
     successes, returns, lengths = [], [], []
-    per_rollout = env.batch_size.numel() if env.batch_size else 1
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         while len(returns) < num_episodes:
             rollout = env.rollout(max_steps, policy, break_when_any_done=False)
-            if not env.batch_size:
-                rollout = rollout.unsqueeze(0)
-            rollout = rollout.reshape(per_rollout, -1)
-            for b in range(per_rollout):
-                traj = rollout[b]
-                done = traj["next", "done"].reshape(-1)
-                end = int(done.nonzero()[0]) + 1 if done.any() else traj.shape[0]
-                reward = traj["next", "reward"][:end]
-                successes.append(float(traj["next", "is_success"].reshape(-1)[end - 1]))
+            for traj in split_episodes(env, rollout):
+                reward = traj["next", "reward"]
+                successes.append(float(traj["next", "is_success"].reshape(-1)[-1]))
                 returns.append(float(reward.sum()))
                 lengths.append(float((reward < 0).sum()))
     n = num_episodes

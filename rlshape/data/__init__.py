@@ -2,6 +2,7 @@
 from rlshape.data.buffers import (
     actor_states,
     add_potential,
+    evaluate_potential,
     make_demo_buffer,
     make_replay_buffer,
     mix_batches,
@@ -28,6 +29,7 @@ __all__ = [
     "make_replay_buffer",
     "make_demo_buffer",
     "add_potential",
+    "evaluate_potential",
     "mix_batches",
     "actor_states",
 ]

@@ -62,6 +62,17 @@ def make_demo_buffer(
     return buffer
 
 
+def evaluate_potential(
+    potential: TensorDictModuleBase, tensordict: TensorDictBase
+) -> torch.Tensor:
+    """Φ of the ``(observation, action)`` pairs in ``tensordict``, shape ``[*B, 1]``.
+
+    Works with any TensorDictModule whose in_keys are the potential's inputs and
+    whose single out_key is the potential.
+    """
+    return potential(tensordict.select(*potential.in_keys)).get(potential.out_keys[0])
+
+
 @torch.no_grad()
 def add_potential(
     potential: TensorDictModuleBase, tensordict: TensorDictBase, key: str = "potential"
@@ -73,8 +84,7 @@ def add_potential(
     (scaled by ``k_t`` at use) instead of re-evaluating the potential. Root keys are
     left alone by the n-step transform, so the cache stays valid there too.
     """
-    phi = potential(tensordict.select(*potential.in_keys)).get(potential.out_keys[0])
-    return tensordict.set(key, phi.detach())
+    return tensordict.set(key, evaluate_potential(potential, tensordict).detach())
 
 
 def mix_batches(*batches: TensorDictBase) -> TensorDictBase:
@@ -102,5 +112,6 @@ def actor_states(
     return torch.cat(parts, 0)
 
 
-__all__ = ["make_replay_buffer", "make_demo_buffer", "add_potential", "mix_batches",
+__all__ = ["make_replay_buffer", "make_demo_buffer", "evaluate_potential", "add_potential",
+           "mix_batches",
            "actor_states"]

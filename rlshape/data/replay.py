@@ -73,7 +73,6 @@ class ShapingReplay:
 
     def extend(self, data: TensorDictBase) -> None:
         """Store collected transitions (time dimension last) in B and Bⁿ."""
-        data = data.reshape(-1) if data.ndim > 1 and self.nstep_buffer is None else data
         if self.potential is not None:
             data = add_potential(self.potential, data, self.cache_key)
         self.buffer.extend(data.reshape(-1))

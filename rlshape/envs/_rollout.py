@@ -8,6 +8,18 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 
+def split_episodes(env: EnvBase, rollout: TensorDictBase) -> list[TensorDictBase]:
+    """The episodes of an ``env.rollout(...)`` of an unbatched or ``[B]``-batched env,
+    each cut after its first ``("next", "done")`` (kept whole if it never ends)."""
+    rollout = rollout.reshape(env.batch_size.numel(), -1) if env.batch_size else rollout.unsqueeze(0)
+    episodes = []
+    for traj in rollout.unbind(0):
+        done = traj["next", "done"].reshape(traj.shape[0])
+        end = int(done.nonzero()[0]) + 1 if done.any() else traj.shape[0]
+        episodes.append(traj[:end])
+    return episodes
+
+
 def collect_demos(
     env: EnvBase,
     policy: Callable[[TensorDictBase], TensorDictBase],
@@ -39,13 +51,7 @@ def collect_demos(
         rollout = env.rollout(
             max_steps, policy=policy, break_when_any_done=False, auto_reset=True
         )
-        if not env.batch_size:
-            rollout = rollout.unsqueeze(0)
-        for b in range(rollout.shape[0]):
-            traj = rollout[b]
-            done = traj["next", "done"].reshape(traj.shape[0])
-            end = int(done.nonzero()[0]) + 1 if done.any() else traj.shape[0]
-            traj = traj[:end]
+        for traj in split_episodes(env, rollout):
             attempts += 1
             success = bool(traj["next", "is_success"].reshape(-1)[-1])
             successes += int(success)

@@ -29,11 +29,11 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
-import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import LossModule, SACLoss, TD3Loss
 
+from rlshape.data.buffers import evaluate_potential
 from rlshape.schedules import Schedule, make_schedule
 
 
@@ -51,19 +51,6 @@ class _Shared:
     @property
     def scale(self) -> float:
         return self.schedule(self.step)
-
-
-def evaluate_potential(
-    potential: TensorDictModuleBase, tensordict: TensorDictBase
-) -> torch.Tensor:
-    """Φ of the ``(observation, action)`` pairs in ``tensordict``, shape ``[*B, 1]``.
-
-    Works with any TensorDictModule whose in_keys are the potential's inputs and
-    whose single out_key is the potential.
-    """
-    td = tensordict.select(*potential.in_keys)
-    out = potential(td)
-    return out.get(potential.out_keys[0])
 
 
 class ShapedQValue(TensorDictModuleBase):
