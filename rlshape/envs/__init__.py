@@ -41,6 +41,8 @@ _TASKS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 
 TASK_NAMES: tuple[str, ...] = tuple(_TASKS)
+# demo qualities beyond "optimal" / "suboptimal" (the pegs: the lift-only set of §5.5)
+_QUALITIES = {name: ("optimal", "suboptimal", "suboptimal-lift") for name in ("peg2d", "peg3d")}
 
 
 def _task_module(name: str):
@@ -81,7 +83,8 @@ def expert_demos(
         num_episodes: number of (successful, unless the task's ``only_success=False``
             is passed) episodes to return.
         quality: ``"optimal"`` or ``"suboptimal"`` (slower / detouring experts,
-            thesis §5.3).
+            thesis §5.3); the pegs also take ``"suboptimal-lift"`` (their
+            ``"suboptimal"`` set adds push-away demos, §5.5).
         noise: std of Gaussian noise added to the expert's actions (thesis §5.3).
         seed: random seed of the rollouts.
 
@@ -90,9 +93,10 @@ def expert_demos(
         ``"action"``, ``("next", "observation")``, ``("next", "reward")``,
         ``("next", "is_success")``, ``"episode"`` and ``"step"`` (DESIGN.md §3).
     """
-    if quality not in ("optimal", "suboptimal"):
+    qualities = _QUALITIES.get(name, ("optimal", "suboptimal"))
+    if name in _TASKS and quality not in qualities:
         raise ValueError(
-            f"unknown demo quality {quality!r}; expected 'optimal' or 'suboptimal'"
+            f"unknown demo quality {quality!r} for {name!r}; expected one of {qualities}"
         )
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")

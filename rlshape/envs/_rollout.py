@@ -73,5 +73,6 @@ def collect_demos(
     demos = torch.cat(episodes, 0)
     keep = ["observation", "action", "episode", "step",
             ("next", "observation"), ("next", "reward"), ("next", "done"),
-            ("next", "terminated"), ("next", "truncated"), ("next", "is_success")]
+            ("next", "terminated"), ("next", "truncated"), ("next", "is_success"),
+            "demo_keep"]  # an expert's per-step mask of pairs to keep (pegs' push-away)
     return demos.select(*[k for k in keep if k in demos.keys(True)]), success_rate

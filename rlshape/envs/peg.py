@@ -37,8 +37,15 @@ original PegInsertion; the mocap target is clipped to the workspace
 * horizon 40 (``StepCounter``); presets use γ = 0.975.
 
 Scripted experts: ``optimal`` lifts just over the walls while moving straight to
-above the hole, then inserts; ``suboptimal`` exaggerates the lift (first straight
-up by ``lift`` = 0.15 m above the walls, then across, then down; thesis Fig. 5.6).
+above the hole, then inserts; ``suboptimal-lift`` exaggerates the lift (first
+straight up by ``lift`` = 0.15 m ± 3 cm, drawn per episode, above the walls, then
+across, then down; thesis Fig. 5.6 red arrows); ``suboptimal`` is that set plus
+*push-away* demonstrations (Fig. 5.6 green arrows): a quarter of its episodes
+follow the optimal path for 1–2 steps and then turn straight up into the
+exaggerated lift. Only the pairs from the turn on are kept, so they sit where the
+optimal trajectory passes and point away from it (the RL and IL objectives
+clash there, §5.5). Every reset starts ±``start_noise`` (default 2 cm, uniform)
+from the nominal start, so no two demo episodes are the same.
 """
 from __future__ import annotations
 
@@ -73,6 +80,9 @@ SUCCESS_THRESHOLD = 0.03
 WORKSPACE_LOW = (1.05, 0.45, 0.40)
 WORKSPACE_HIGH = (1.55, 1.05, 0.85)
 SUBOPTIMAL_LIFT = 0.15
+LIFT_JITTER = 0.03  # the sub-optimal lift of each demo episode is lift ± this (uniform)
+START_NOISE = 0.02  # default start offset: uniform ±2 cm per axis (±x, ±z on peg2d)
+PUSH_AWAY_FRACTION = 0.25  # share of "suboptimal" episodes that are push-away demos
 # Fetch's fixed end-effector rotation (gripper pointing down) and base placement
 GRIPPER_ROTATION = (1.0, 0.0, 1.0, 0.0)
 INITIAL_QPOS = {"robot0:slide0": 0.405, "robot0:slide1": 0.48, "robot0:slide2": 0.0}
@@ -143,7 +153,7 @@ class PegFetchEnv(MujocoFetchEnv):
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 25}
 
-    def __init__(self, planar: bool = False, start_noise: float = 0.0, **kwargs) -> None:
+    def __init__(self, planar: bool = False, start_noise: float = START_NOISE, **kwargs) -> None:
         self.planar = planar
         self.start_noise = float(start_noise)
         self.start = np.asarray(START_2D if planar else START_3D, dtype=np.float64)
@@ -268,7 +278,7 @@ class PegInsertionGymEnv(gym.ObservationWrapper):
     """Flat-observation view of :class:`PegFetchEnv`: the 6-d ``"observation"``
     (float32), reward ``is_success − 1``, info ``is_success``."""
 
-    def __init__(self, planar: bool = False, start_noise: float = 0.0) -> None:
+    def __init__(self, planar: bool = False, start_noise: float = START_NOISE) -> None:
         super().__init__(PegFetchEnv(planar=planar, start_noise=start_noise))
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (6,), np.float32)
 
@@ -309,7 +319,7 @@ def make(
     *,
     planar: bool = False,
     horizon: int = HORIZON,
-    start_noise: float = 0.0,
+    start_noise: float = START_NOISE,
     seed: int | None = None,
     device: torch.device | str = "cpu",
 ):
@@ -348,6 +358,9 @@ def expert_action(obs: np.ndarray, quality: str = "optimal", *, lift: float = SU
     return action
 
 
+QUALITIES = ("optimal", "suboptimal", "suboptimal-lift")
+
+
 def expert_demos(
     num_episodes: int,
     *,
@@ -357,36 +370,59 @@ def expert_demos(
     obs_noise: float = 0.0,
     seed: int = 0,
     horizon: int = HORIZON,
-    start_noise: float = 0.0,
+    start_noise: float = START_NOISE,
     lift: float = SUBOPTIMAL_LIFT,
+    lift_jitter: float = LIFT_JITTER,
+    push_away_fraction: float = PUSH_AWAY_FRACTION,
     only_success: bool = True,
     return_success_rate: bool = False,
     progress=None,
 ):
     """Demonstrations of the scripted peg-insertion expert (:func:`expert_action`).
 
-    ``noise``/``obs_noise``: std of Gaussian noise on the actions / on the
-    expert's inputs (thesis §5.3); ``lift``: the sub-optimal expert's extra lift.
+    ``quality``: ``"optimal"``, ``"suboptimal-lift"`` or ``"suboptimal"`` (the lift
+    demos plus push-away demos, see the module docstring). ``noise``/``obs_noise``:
+    std of Gaussian noise on the actions / on the expert's inputs (thesis §5.3);
+    ``lift``/``lift_jitter``: the sub-optimal expert's extra lift and its per-episode
+    uniform spread; ``push_away_fraction``: share of push-away episodes in
+    ``"suboptimal"``.
     """
+    if quality not in QUALITIES:
+        raise ValueError(f"unknown peg demo quality {quality!r}; expected one of {QUALITIES}")
     env = make(planar=planar, horizon=horizon, start_noise=start_noise, seed=seed)
     rng = np.random.default_rng(seed)
+    episode = {"lift": lift, "turn": 0}
+
+    def expert(o: np.ndarray, step: int) -> np.ndarray:
+        if step == 0:  # per-episode randomisation: lift height, push-away turn step
+            episode["lift"] = lift + rng.uniform(-lift_jitter, lift_jitter)
+            push = quality == "suboptimal" and rng.random() < push_away_fraction
+            episode["turn"] = int(rng.integers(1, 3)) if push else 0
+        if quality == "optimal" or step < episode["turn"]:
+            return expert_action(o, "optimal", planar=planar)
+        return expert_action(o, "suboptimal", lift=episode["lift"], planar=planar)
 
     def lock_y(action: torch.Tensor) -> torch.Tensor:
         if planar:
             action[1] = 0.0
         return action
 
-    policy = noisy_expert_policy(
-        lambda o, step: expert_action(o, quality, lift=lift, planar=planar),
-        noise=noise, obs_noise=obs_noise, rng=rng, progress=progress, after_noise=lock_y,
-    )
+    noisy = noisy_expert_policy(expert, noise=noise, obs_noise=obs_noise, rng=rng,
+                                progress=progress, after_noise=lock_y)
+
+    def policy(td):
+        td = noisy(td)  # mark the optimal prefix of push-away episodes (dropped below)
+        step = int(td.get("step_count", torch.zeros(1)).reshape(-1)[0])
+        return td.set("demo_keep", torch.tensor([step >= episode["turn"]]))
 
     demos, rate = collect_demos(
         env, policy, num_episodes, max_steps=horizon, only_success=only_success
     )
     env.close()
+    keep = demos.get("demo_keep").reshape(-1)
+    demos = demos[keep].exclude("demo_keep")
     return (demos, rate) if return_success_rate else demos
 
 
-__all__ = ["make", "expert_demos", "expert_action", "PegInsertionGymEnv", "PegFetchEnv", "GOAL",
+__all__ = ["make", "expert_demos", "expert_action", "QUALITIES", "START_NOISE", "PegInsertionGymEnv", "PegFetchEnv", "GOAL",
            "HORIZON"]

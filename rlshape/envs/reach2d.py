@@ -127,16 +127,24 @@ class Reach2DEnv(EnvBase):
         )
 
 
+START_NOISE = 0.02  # default start offset (uniform ±0.02 per coordinate)
+
+
 def make(
     batch_size: Sequence[int] | torch.Size = (),
     *,
     horizon: int = HORIZON,
+    start_noise: float = START_NOISE,
     device: torch.device | str = "cpu",
     **kwargs,
 ) -> TransformedEnv:
-    """Reach-2D with the thesis's 20-step horizon (a ``StepCounter`` truncation)."""
+    """Reach-2D with the thesis's 20-step horizon (a ``StepCounter`` truncation).
+
+    Every reset starts uniformly ±``start_noise`` (default 0.02) from (−0.8, −0.8),
+    so demo episodes differ; up to ±0.035 the optimal return stays −7 (7 full-speed
+    steps leave the mass ≥ 0.11 from the goal, the 8th lands within 0.03)."""
     return TransformedEnv(
-        Reach2DEnv(batch_size, device=device, **kwargs),
+        Reach2DEnv(batch_size, device=device, start_noise=start_noise, **kwargs),
         StepCounter(max_steps=horizon),
     )
 
