@@ -29,6 +29,9 @@ __all__ = [
 ]
 
 _DEFAULT = object()  # sentinel: "use self.scale"
+#: default input smoothing of the fits (see PotentialBase.smoothing_std)
+ACTION_SMOOTHING = 0.2  # raw action units: the recipes' exploration noise
+OBSERVATION_SMOOTHING = 0.1  # demo stds
 
 
 def check_demos(
@@ -85,15 +88,22 @@ def _check_sizes(obs: Tensor, act: Tensor, observation_dim: int, action_dim: int
 class InputNormalizer(nn.Module):
     """x = concat(clip((s − μ_s)/σ_s), clip((a − μ_a)/σ_a)), clip at ``±clip``.
 
-    Statistics come from the demos (:meth:`fit`); a feature with (near) zero spread
-    in the demos gets σ = 1 so it is centred but not blown up. Clipping keeps every
-    downstream network inside a bounded box, which is what makes Φ finite for any
-    finite or infinite input (NaN stays NaN).
+    Statistics come from the demos (:meth:`fit`), with floors on the spreads:
+    σ_s = max(std, ``obs_std_floor``) and σ_a = max(std, ``action_std_floor``). The
+    floors matter: a state feature that barely moves in the demos (peg2d's y, which
+    sways 0.2 mm) would otherwise be measured in units of that sway, so any policy
+    state a millimetre off would sit at the clip box and Φ would saturate there
+    (the thesis's original code floored σ at 0.01 for the same reason, DESIGN §6).
+    Clipping keeps every downstream network inside a bounded box, which is what
+    makes Φ finite for any finite or infinite input (NaN stays NaN).
     """
 
-    def __init__(self, observation_dim: int, action_dim: int, clip: float = 5.0) -> None:
+    def __init__(self, observation_dim: int, action_dim: int, clip: float = 5.0, *,
+                 obs_std_floor: float = 0.01, action_std_floor: float = 0.1) -> None:
         super().__init__()
         self.clip = float(clip)
+        self.obs_std_floor = float(obs_std_floor)
+        self.action_std_floor = float(action_std_floor)
         self.register_buffer("obs_loc", torch.zeros(observation_dim))
         self.register_buffer("obs_scale", torch.ones(observation_dim))
         self.register_buffer("act_loc", torch.zeros(action_dim))
@@ -102,11 +112,15 @@ class InputNormalizer(nn.Module):
 
     @torch.no_grad()
     def fit(self, obs: Tensor, act: Tensor) -> None:
-        for x, loc, scale in ((obs, self.obs_loc, self.obs_scale), (act, self.act_loc, self.act_scale)):
+        for x, loc, scale, floor in ((obs, self.obs_loc, self.obs_scale, self.obs_std_floor),
+                                     (act, self.act_loc, self.act_scale, self.action_std_floor)):
             x = x.to(loc)
             std = x.std(0, unbiased=False) if x.shape[0] > 1 else torch.zeros_like(loc)
             loc.copy_(x.mean(0))
-            scale.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
+            if floor > 0:
+                scale.copy_(std.clamp_min(floor))
+            else:  # no floor: a feature without spread is centred, not blown up
+                scale.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
         self.fitted.fill_(True)
 
     def forward(self, obs: Tensor, act: Tensor) -> Tensor:
@@ -147,9 +161,16 @@ class PotentialBase(TensorDictModuleBase):
     )
 
     def __init__(
-        self, observation_dim: int, action_dim: int, *, scale: float = 1.0, clip: float = 5.0
+        self, observation_dim: int, action_dim: int, *, scale: float = 1.0, clip: float = 5.0,
+        action_smoothing: float = 0.0, observation_smoothing: float = 0.0,
+        obs_std_floor: float = 0.01, action_std_floor: float = 0.1,
     ) -> None:
         super().__init__()
+        if action_smoothing < 0 or observation_smoothing < 0:
+            raise ValueError("action_smoothing and observation_smoothing must be >= 0, got "
+                             f"{action_smoothing}, {observation_smoothing}")
+        self.action_smoothing = float(action_smoothing)
+        self.observation_smoothing = float(observation_smoothing)
         if observation_dim < 1 or action_dim < 1:
             raise ValueError(
                 f"observation_dim and action_dim must be >= 1, got {observation_dim}, {action_dim}"
@@ -157,9 +178,24 @@ class PotentialBase(TensorDictModuleBase):
         self.observation_dim = int(observation_dim)
         self.action_dim = int(action_dim)
         self.scale = scale
-        self.normalizer = InputNormalizer(observation_dim, action_dim, clip)
+        self.normalizer = InputNormalizer(observation_dim, action_dim, clip,
+                                          obs_std_floor=obs_std_floor,
+                                          action_std_floor=action_std_floor)
         self.history: dict[str, list] | None = None
         self._warned_unfitted = False
+
+    def smoothing_std(self) -> Tensor:
+        """Per-feature std of the Gaussian noise added to the *normalised* demo
+        inputs while fitting: ``observation_smoothing`` (in units of the floored demo
+        std) on state features, ``action_smoothing`` (in raw action units, i.e.
+        divided by σ_a) on action features. Fitting on noisy copies of the demos
+        learns the demo density convolved with that Gaussian, so Φ keeps a slope
+        towards the demonstrated actions out to about the exploration noise instead
+        of a spike that is flat (saturated at log b) a few hundredths away."""
+        n = self.normalizer
+        obs = torch.full_like(n.obs_scale, self.observation_smoothing)
+        act = self.action_smoothing / n.act_scale
+        return torch.cat([obs, act])
 
     @property
     def input_dim(self) -> int:
@@ -244,6 +280,14 @@ class PotentialBase(TensorDictModuleBase):
         )[0]
 
 
+def _smoothed(x: Tensor, noise_std: Tensor, gen: torch.Generator) -> Tensor:
+    """``x`` plus Gaussian noise of per-feature std ``noise_std`` (none if all 0)."""
+    if not bool((noise_std > 0).any()):
+        return x
+    noise = torch.randn(x.shape, generator=gen, dtype=x.dtype, device="cpu").to(x.device)
+    return x + noise * noise_std
+
+
 def fit_stacked(
     members: Sequence[PotentialBase],
     demos: TensorDictBase,
@@ -277,6 +321,7 @@ def fit_stacked(
         m.normalizer.fit(obs, act)
     ref = members[0].normalizer.obs_loc
     x_all = members[0].normalizer(obs.to(ref), act.to(ref))
+    noise_std = members[0].smoothing_std().to(ref)
     n = x_all.shape[0]
     gen = torch.Generator().manual_seed(seed)
     perm = torch.randperm(n, generator=gen)
@@ -309,10 +354,11 @@ def fit_stacked(
         sums: dict[str, Tensor] = {}
         for s in range(steps):
             idx = order[:, s * bs:(s + 1) * bs]
-            stats = trainer.step(x_train[idx], gen)
+            stats = trainer.step(_smoothed(x_train[idx], noise_std, gen), gen)
             for key, v in stats.items():
                 sums[key] = sums.get(key, 0.0) + v.detach()
-        val = (trainer.val_loss(x_val, gen) if n_val else sums["train_loss"] / steps).detach().cpu()
+        val = (trainer.val_loss(_smoothed(x_val, noise_std, gen), gen) if n_val
+               else sums["train_loss"] / steps).detach().cpu()
         for k in range(k_members):
             if not active[k]:
                 continue

@@ -27,7 +27,7 @@ import torch
 import zuko
 from torch import Tensor
 
-from .base import PotentialBase
+from .base import ACTION_SMOOTHING, OBSERVATION_SMOOTHING, PotentialBase
 from .stacked import StackedMLP, StackedTrainer
 
 __all__ = ["FlowPotential"]
@@ -42,8 +42,15 @@ class FlowPotential(PotentialBase):
 
     Keyword Args:
         scale: k in eq 4.1 (settable later through ``.scale``). Default 1.0.
-        offset: b > 0 in eq 4.1, added to the normalised-space density. Default
-            e⁻⁵ (the thesis's original code), so Φ ≥ −5k.
+        offset: b > 0 in eq 4.1, added to the normalised-space density, or
+            ``"auto"`` (the default): after fitting, ``log b = median over the demos
+            of log p − offset_margin``, so Φ saturates at the floor only
+            ``offset_margin`` nats below the demos' typical density, wherever that
+            is. A fixed b (the thesis's original code used e⁻⁵) saturates wherever
+            p < b — with a smoothed density in 10-d that is everywhere — so its
+            useful region depends on the data's dimension and spread.
+        offset_margin: the height of Φ's decreasing region, in nats of log p
+            (``offset="auto"`` only).
         num_transforms: number of MAF bijectors (Appendix A: 4).
         hidden_features: hidden sizes of each bijector's MADE (Appendix A: [256, 256]).
         grad_penalty: η^NF, weight of the mean squared input-gradient norm of
@@ -64,7 +71,7 @@ class FlowPotential(PotentialBase):
         torch.Size([3, 1])
     """
 
-    _fit_defaults = dict(epochs=500, batch_size=128, lr=1e-3, val_fraction=0.2, patience=20)
+    _fit_defaults = dict(epochs=150, batch_size=128, lr=1e-3, val_fraction=0.0, patience=10)
 
     def __init__(
         self,
@@ -72,18 +79,32 @@ class FlowPotential(PotentialBase):
         action_dim: int,
         *,
         scale: float = 1.0,
-        offset: float = math.exp(-5.0),
+        offset: float | str = "auto",
+        offset_margin: float = 8.0,
         num_transforms: int = 4,
         hidden_features: Sequence[int] = (256, 256),
-        grad_penalty: float = 1.0,
+        grad_penalty: float = 0.0,
         clip: float = 5.0,
+        action_smoothing: float = ACTION_SMOOTHING,
+        observation_smoothing: float = OBSERVATION_SMOOTHING,
+        obs_std_floor: float = 0.01,
+        action_std_floor: float = 0.1,
     ) -> None:
-        super().__init__(observation_dim, action_dim, scale=scale, clip=clip)
-        if not offset > 0:
-            raise ValueError(f"offset b must be > 0 so that Φ stays finite, got {offset}")
+        super().__init__(observation_dim, action_dim, scale=scale, clip=clip,
+                         action_smoothing=action_smoothing,
+                         observation_smoothing=observation_smoothing,
+                         obs_std_floor=obs_std_floor, action_std_floor=action_std_floor)
+        if offset != "auto" and not (isinstance(offset, (int, float)) and offset > 0):
+            raise ValueError(f"offset b must be > 0 (or 'auto') so that Φ stays finite, got {offset!r}")
+        if not offset_margin > 0:
+            raise ValueError(f"offset_margin must be > 0, got {offset_margin}")
         if grad_penalty < 0:
             raise ValueError(f"grad_penalty must be >= 0, got {grad_penalty}")
-        self.offset = float(offset)
+        self.auto_offset = offset == "auto"
+        self.offset_margin = float(offset_margin)
+        # log b: a buffer, so a fitted "auto" b travels with state_dict
+        self.register_buffer("log_offset", torch.tensor(
+            -5.0 if self.auto_offset else math.log(float(offset))))
         self.grad_penalty = float(grad_penalty)
         self.flow = zuko.flows.MAF(
             self.input_dim, transforms=int(num_transforms),
@@ -98,8 +119,17 @@ class FlowPotential(PotentialBase):
 
     def _raw(self, x: Tensor) -> Tensor:
         log_p = self.flow().log_prob(x)
-        log_b = torch.full_like(log_p, math.log(self.offset))
+        log_b = self.log_offset.to(log_p).expand_as(log_p)
         return torch.logaddexp(log_p, log_b).unsqueeze(-1)
+
+    @property
+    def offset(self) -> float:
+        """b of eq 4.1 (after fitting when ``offset="auto"``)."""
+        return float(self.log_offset.exp())
+
+    def _after_fit(self, x: Tensor) -> None:
+        if self.auto_offset:
+            self.log_offset.copy_(self.flow().log_prob(x).median() - self.offset_margin)
 
     @classmethod
     def _make_trainer(cls, members: Sequence["FlowPotential"], lr: float) -> "_FlowTrainer":

@@ -78,8 +78,15 @@ class GANPotential(PotentialBase):
         n_critic: int = 5,
         betas: tuple[float, float] = (0.5, 0.9),
         clip: float = 5.0,
+        action_smoothing: float = 0.0,
+        observation_smoothing: float = 0.0,
+        obs_std_floor: float = 0.01,
+        action_std_floor: float = 0.1,
     ) -> None:
-        super().__init__(observation_dim, action_dim, scale=scale, clip=clip)
+        super().__init__(observation_dim, action_dim, scale=scale, clip=clip,
+                         action_smoothing=action_smoothing,
+                         observation_smoothing=observation_smoothing,
+                         obs_std_floor=obs_std_floor, action_std_floor=action_std_floor)
         if grad_penalty < 0 or n_critic < 1:
             raise ValueError(f"need grad_penalty >= 0 and n_critic >= 1, got {grad_penalty}, {n_critic}")
         self.latent_dim = int(latent_dim or self.input_dim)
