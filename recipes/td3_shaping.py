@@ -2,6 +2,7 @@
 
     python recipes/td3_shaping.py                       # Reach-2D, NF potential (K=2)
     python recipes/td3_shaping.py potential.kind=gan    # GAN potential
+    python recipes/td3_shaping.py method=td3_bc_1e-4    # a baseline preset (recipes/config/method/)
     python recipes/td3_shaping.py potential.kind=none   # TD3 + BC-init baseline
     python recipes/td3_shaping.py potential.kind=none bc.epochs=0   # plain TD3
     python recipes/td3_shaping.py potential.kind=none td3.bc_lambda=0.01 [td3.q_filter=true]
@@ -16,6 +17,7 @@ the actor, soft target updates, and periodic deterministic evaluation. Writes
 from __future__ import annotations
 
 import time
+import warnings
 
 import hydra
 import torch
@@ -27,9 +29,16 @@ from tqdm.auto import tqdm
 from rlshape.data import ShapingReplay
 from rlshape.evaluation import evaluate
 from rlshape.models import make_critic, make_exploration_policy, make_td3_actor
-from rlshape.objectives import PotentialShapingLoss, pretrain_bc, td3_bc_actor_loss
+from rlshape.objectives import (
+    PotentialShapingLoss,
+    actor_diagnostics,
+    pretrain_bc,
+    td3_bc_actor_loss,
+)
 from rlshape.runs import (
     RunRecorder,
+    clear_partial_run,
+    finished_summary,
     fit_potential_from_config,
     make_task,
     schedule_from_config,
@@ -41,6 +50,11 @@ from rlshape.runs import (
 def main(cfg: DictConfig) -> dict:
     start_time = time.time()
     run_dir = hydra.core.hydra_config.HydraConfig.get().runtime.output_dir
+    if cfg.skip_done and (done := finished_summary(run_dir)) is not None:
+        print(f"skipping {run_dir}: summary.json exists (skip_done=true)")
+        return done
+    if cfg.skip_done:  # a cell killed earlier restarts from scratch
+        clear_partial_run(run_dir)
     device = select_device(cfg.device)
     torch.manual_seed(cfg.seed)
     recorder = RunRecorder(run_dir, OmegaConf.to_container(cfg, resolve=True),
@@ -52,17 +66,29 @@ def main(cfg: DictConfig) -> dict:
     env, eval_env, demos, action_spec = task.env, task.eval_env, task.demos, task.action_spec
     obs_dim, act_dim = task.observation_dim, task.action_dim
 
+    if cfg.td3.bc_lambda is not None and cfg.potential.kind != "none":
+        warnings.warn(f"td3.bc_lambda={cfg.td3.bc_lambda} with potential.kind="
+                      f"{cfg.potential.kind}: the TD3+BC(λ) actor loss replaces the shaped "
+                      "actor loss −(Q̃+Φ); use potential.kind=none for the eq 5.1 baseline",
+                      UserWarning, stacklevel=1)
+
     # 2. Shaping potential: fit K members (batched), then frozen
     potential = fit_potential_from_config(cfg.potential, demos, obs_dim, act_dim,
-                                          seed=cfg.seed, progress=cfg.progress, device=device)
+                                          seed=cfg.seed, progress=cfg.progress, device=device,
+                                          exploration_noise=cfg.td3.exploration_noise)
     schedule = schedule_from_config(cfg.potential)  # k_t multiplier (§4.4.5)
 
     # 3. Actor and critic; BC initialisation (eq 4.13)
     actor = make_td3_actor(obs_dim, action_spec, cfg.td3.hidden, device=device)
     critic = make_critic(obs_dim, act_dim, cfg.td3.hidden, device=device)
+    if cfg.td3.target_update not in ("epoch", "step"):
+        raise ValueError(f"td3.target_update must be 'epoch' or 'step', got {cfg.td3.target_update!r}")
+    if cfg.bc.only and cfg.bc.epochs <= 0:
+        raise ValueError("bc.only=true needs bc.epochs > 0 (it evaluates the BC-trained actor)")
     if cfg.bc.epochs > 0:
         pretrain_bc(actor, demos.to(device), epochs=cfg.bc.epochs, batch_size=cfg.bc.batch_size,
-                    lr=cfg.bc.lr, criterion="mse", progress=cfg.progress, seed=cfg.seed)
+                    lr=cfg.bc.lr, criterion="mse", val_fraction=cfg.bc.val_fraction,
+                    patience=cfg.bc.patience, progress=cfg.progress, seed=cfg.seed)
 
     # 4. Loss on the shaped MDP (eq 4.5-4.7), or stock TD3 without a potential
     td3_kwargs = dict(actor_network=actor, qvalue_network=critic, action_spec=action_spec,
@@ -98,11 +124,25 @@ def main(cfg: DictConfig) -> dict:
     def run_eval() -> dict:
         metrics = evaluate(eval_env, actor, num_episodes=cfg.env.eval_episodes,
                            max_steps=cfg.env.horizon)
-        recorder.log_eval({"step": env_steps, "eval_success": metrics["success"],
-                           "eval_return": metrics["return"], "updates": num_updates,
-                           "wall_time_s": time.time() - start_time,
-                           "potential_scale": schedule(env_steps)})
+        row = {"step": env_steps, "eval_success": metrics["success"],
+               "eval_return": metrics["return"], "updates": num_updates,
+               "wall_time_s": time.time() - start_time, "potential_scale": schedule(env_steps)}
+        if cfg.diagnostics and len(replay) > 0:  # ∇Q̃ vs ∇Φ at π(s), drift from the demos
+            diag = actor_diagnostics(loss, actor, replay.buffer.sample(), diag_demos)
+            row.update({f"diag/{k}": round(v, 5) for k, v in diag.items()})
+        recorder.log_eval(row)
         return metrics
+
+    diag_demos = demos[torch.randperm(demos.shape[0], generator=torch.Generator().manual_seed(0))
+                       [:256]].to(device)
+    if cfg.bc.only:  # the BC baseline (§5.1): the BC-initialised actor, no RL
+        run_eval()
+        env_steps = cfg.env.total_frames
+        run_eval()
+        torch.save(actor.state_dict(), f"{run_dir}/actor.pt")
+        return recorder.finish({"env_steps": 0, "updates": 0,
+                                "wall_time_s": time.time() - start_time},
+                               title=f"BC on {cfg.env.name}, seed {cfg.seed}")
 
     bar = tqdm(total=cfg.env.total_frames, desc="TD3+shaping" if potential else "TD3",
                disable=not cfg.progress)
@@ -133,12 +173,18 @@ def main(cfg: DictConfig) -> dict:
                 optim_actor.zero_grad()
                 loss_actor.backward()
                 optim_actor.step()
-                target_updater.step()
+                if cfg.td3.target_update == "step":
+                    target_updater.step()
+        if cfg.td3.target_update == "epoch":  # Algorithm 2 lines 20-22: once per epoch
+            target_updater.step()
+        if cfg.td3.nstep_clear:  # Algorithm 2 line 23
+            replay.clear_nstep()
         recorder.log_scalars({"loss_qvalue": loss_qvalue.item()}, env_steps)
     bar.close()
     collector.shutdown()
 
     run_eval()
+    torch.save(actor.state_dict(), f"{run_dir}/actor.pt")  # for trajectory plots (fig 5.6)
     summary = recorder.finish({
         "env_steps": env_steps,
         "updates": num_updates,

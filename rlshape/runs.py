@@ -94,9 +94,9 @@ class RunRecorder:
         self.rows.append(dict(row))
         self.log_scalars({k: v for k, v in row.items() if k != "step"}, int(row["step"]))
         path = self.run_dir / "metrics.csv"
-        fields = list(self.rows[0].keys())
+        fields = list(dict.fromkeys(k for r in self.rows for k in r))  # columns may appear later
         with open(path, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=fields)
+            writer = csv.DictWriter(fh, fieldnames=fields, restval="")
             writer.writeheader()
             writer.writerows(self.rows)
 
@@ -109,8 +109,12 @@ class RunRecorder:
                    "final_eval_return": last.get("eval_return"), **summary,
                    "steps_to_optimal": self.steps_to_optimal, "run_dir": str(self.run_dir),
                    "config": self.config}
-        with open(self.run_dir / "summary.json", "w") as fh:
+        # written atomically: a cell killed mid-write never leaves a partial
+        # summary.json, which the harness would take for a finished run
+        tmp = self.run_dir / "summary.json.tmp"
+        with open(tmp, "w") as fh:
             json.dump(summary, fh, indent=2, default=str)
+        os.replace(tmp, self.run_dir / "summary.json")
         if self.rows:
             plot_learning_curve(self.rows, self.run_dir / "learning_curve.png", title=title)
         wall = summary.get("wall_time_s")
@@ -118,6 +122,30 @@ class RunRecorder:
               f"{summary['final_eval_return']}; {summary.get('env_steps')} env steps"
               f"{f' in {wall:.0f} s' if wall is not None else ''} -> {self.run_dir}")
         return summary
+
+
+def finished_summary(run_dir: str | Path) -> dict[str, Any] | None:
+    """The ``summary.json`` of a finished run in ``run_dir``, or ``None`` when the
+    run has not finished (no file, or an unreadable one)."""
+    path = Path(run_dir) / "summary.json"
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def clear_partial_run(run_dir: str | Path) -> None:
+    """Remove what an interrupted run left in ``run_dir`` (``metrics.csv``, its
+    logs, the curve and the actor), so a restarted run starts clean. A finished
+    run (one with ``summary.json``) is never touched."""
+    import shutil
+
+    run_dir = Path(run_dir)
+    if (run_dir / "summary.json").exists():
+        return
+    for name in ("metrics.csv", "learning_curve.png", "actor.pt", "summary.json.tmp"):
+        (run_dir / name).unlink(missing_ok=True)
+    shutil.rmtree(run_dir / "logs", ignore_errors=True)
 
 
 @dataclass
@@ -151,15 +179,26 @@ def make_task(cfg: Any, device: torch.device) -> Task:
 
 
 def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim: int, *,
-                              seed: int, progress: bool, device: torch.device):
+                              seed: int, progress: bool, device: torch.device,
+                              exploration_noise: float | None = None):
     """Build, fit (batched over the ensemble) and freeze the potential described by
-    a recipe's ``potential`` config; ``None`` when ``cfg.kind == "none"``."""
+    a recipe's ``potential`` config; ``None`` when ``cfg.kind == "none"``.
+
+    A flow's ``action_smoothing`` left at ``null`` is set to ``exploration_noise``
+    (when given): Φ then keeps its slope towards the demonstrated actions out to
+    the noise the exploring policy adds (see ``PotentialBase.smoothing_std``)."""
     from rlshape.models import make_potential
 
+    extra = {k: cfg[k] for k in ("action_smoothing", "observation_smoothing")
+             if cfg.get(k) is not None}
+    if cfg.kind in ("nf", "flow") and "action_smoothing" not in extra and exploration_noise:
+        extra["action_smoothing"] = float(exploration_noise)
     potential = make_potential(cfg.kind, observation_dim, action_dim, ensemble=cfg.ensemble,
-                               scale=cfg.scale, grad_penalty=cfg.grad_penalty)
+                               scale=cfg.scale, grad_penalty=cfg.grad_penalty, **extra)
     if potential is not None:
         fit_kwargs = {} if cfg.epochs is None else {"epochs": cfg.epochs}
+        if cfg.get("val_fraction") is not None:  # 0: fit on every demo pair (Algorithm 2)
+            fit_kwargs["val_fraction"] = cfg.val_fraction
         potential.fit(demos, progress=progress, seed=seed, **fit_kwargs)
         potential.to(device)
     return potential
@@ -199,5 +238,5 @@ def plot_learning_curve(rows: list[dict[str, float]], path: str | Path, title: s
     plt.close(fig)
 
 
-__all__ = ["RunRecorder", "Task", "make_task", "plot_learning_curve", "select_device",
+__all__ = ["RunRecorder", "Task", "clear_partial_run", "finished_summary", "make_task", "plot_learning_curve", "select_device",
            "fit_potential_from_config", "schedule_from_config"]

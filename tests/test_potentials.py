@@ -133,8 +133,8 @@ def test_frozen_after_fit(request, name):
 
 def test_history_and_early_stopping(demos):
     torch.manual_seed(0)
-    phi = FlowPotential(2, 2, **SMALL_FLOW)
-    hist = phi.fit(demos, epochs=400, patience=5, lr=3e-3, progress=False)
+    phi = FlowPotential(2, 2, grad_penalty=1.0, **SMALL_FLOW)  # the thesis's η term (eq 3.30)
+    hist = phi.fit(demos, epochs=400, patience=5, lr=3e-3, val_fraction=0.2, progress=False)
     assert {"train_loss", "val_loss", "nll", "grad_penalty", "epoch"} <= set(hist)
     n = len(hist["train_loss"])
     assert len(hist["val_loss"]) == n and 5 < n < 400  # stopped early

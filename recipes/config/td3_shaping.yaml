@@ -4,10 +4,14 @@
 defaults:
   - env: reach2d
   - _self_
+  - method: shaping_nf   # td3 | bc | td3_bc_init | td3_bc | td3_bc_qfilter | shaping_nf | shaping_gan (§5.1)
 
+method_name: shaping_nf   # set by the method group
 seed: 0
 device: auto             # auto = CUDA when present
 progress: true
+skip_done: false         # true: a run folder that already has summary.json is not rerun (harness resume)
+diagnostics: true        # log ∇Q̃, ∇Φ at π(s) and the drift from the demos (diag/* in metrics.csv)
 
 demos:
   episodes: ${env.demo_episodes}
@@ -19,14 +23,20 @@ potential:
   ensemble: 2            # K members, averaged (§4.4.4)
   scale: 1.0             # k in eq 4.1 / 4.2
   grad_penalty: null     # η (eq 3.30 / 3.33); null = the potential's default
-  epochs: null           # null = the potential's default (early stopping on a held-out split)
+  epochs: null           # null = the potential's default
+  val_fraction: null     # held-out share of the demos for early stopping; null = the potential's default (0: fit on all, Algorithm 2)
+  action_smoothing: null # std of the noise on demo actions in the NF fit; null = td3.exploration_noise, so Φ slopes out to the exploration noise (GAN: 0)
+  observation_smoothing: null  # std (in demo stds) of the noise on demo states in the fit; null = the potential's default
   decay_start: null      # env step where k_t starts decaying linearly to 0 (§4.4.5); null = constant
   decay_window: null     # env steps over which it reaches 0
 
 bc:
-  epochs: 200            # BC pre-training of the actor (§4.4.3); 0 disables it
+  epochs: 2000           # BC pre-training of the actor (§4.4.3, Appendix A: 2000); 0 disables it
   batch_size: 128
   lr: 1e-3
+  val_fraction: 0.1      # held-out demo pairs for early stopping (0: run all epochs)
+  patience: 50           # epochs without a better held-out loss before stopping
+  only: false            # true: the BC baseline (§5.1), evaluate the BC actor, no RL
 
 td3:
   gamma: ${env.gamma}
@@ -36,6 +46,7 @@ td3:
   actor_lr: 1e-3
   critic_lr: 1e-3
   tau: 0.05
+  target_update: epoch   # epoch: one soft update per collected batch (Algorithm 2 l.20-22); step: after every actor update
   policy_delay: 2
   critic_warmup: 0       # critic-only updates before the actor starts learning
   bc_lambda: null        # set (e.g. 0.01) for the TD3+BC(λ) baseline of eq 5.1 (with potential.kind=none)
@@ -47,6 +58,7 @@ td3:
   buffer_size: 1000000
   nstep: ${env.nstep}
   nstep_buffer_size: 10000
+  nstep_clear: true      # empty the n-step buffer after every epoch (Algorithm 2 l.23)
 
 logger:
   backends: auto         # csv always; tensorboard/wandb when installed (wandb needs WANDB_MODE or a key)

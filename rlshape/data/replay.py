@@ -79,6 +79,12 @@ class ShapingReplay:
         if self.nstep_buffer is not None:
             self.nstep_buffer.extend(data)
 
+    def clear_nstep(self) -> None:
+        """Empty the n-step buffer Bⁿ (Algorithm 2 line 23: once per epoch, so its
+        n-step returns come from the current policy); a no-op without n-step."""
+        if self.nstep_buffer is not None:
+            self.nstep_buffer.empty()
+
     def sample_critic(self) -> TensorDictBase:
         """A critic batch: 1-step transitions, mixed with n-step ones if enabled."""
         batch = self.buffer.sample()

@@ -1,5 +1,6 @@
 """Losses: PotentialShapingLoss (TD3/SAC + shaping), BC pre-training, and the
 hybrid TD3+BC(λ) / Q-filter baselines."""
+from rlshape.objectives.diagnostics import actor_diagnostics
 from rlshape.objectives.bc import bc_mse_loss, bc_nll_loss, pretrain_bc
 from rlshape.objectives.hybrid import td3_bc_actor_loss
 from rlshape.objectives.shaping import (
@@ -20,4 +21,5 @@ __all__ = [
     "bc_mse_loss",
     "bc_nll_loss",
     "td3_bc_actor_loss",
+    "actor_diagnostics",
 ]

@@ -58,17 +58,25 @@ def pretrain_bc(
     criterion: str = "auto",
     action_low: torch.Tensor | float = -1.0,
     action_high: torch.Tensor | float = 1.0,
+    val_fraction: float = 0.0,
+    patience: int = 50,
     progress: bool = True,
     seed: int | None = 0,
 ) -> list[float]:
-    """Pre-train ``actor`` on the demo ``(s, a)`` pairs; returns the loss per epoch.
+    """Pre-train ``actor`` on the demo ``(s, a)`` pairs; returns the training loss
+    per epoch.
 
     Args:
         actor: the policy (its parameters are updated in place).
         demos: demo TensorDict ``[N]`` with ``"observation"`` and ``"action"``.
-        epochs: passes over the demonstrations (Appendix A uses 2000 with batch 128).
+        epochs: at most this many passes over the demonstrations (Appendix A uses
+            2000 with batch 128).
         criterion: ``"mse"`` (eq 4.13), ``"nll"`` (eq 4.14), or ``"auto"`` (NLL for
             actors with ``get_dist``, MSE otherwise).
+        val_fraction: fraction of the pairs held out; when > 0, training stops
+            after ``patience`` epochs without a lower held-out loss and the actor
+            is left at its best held-out epoch. 0 trains on every pair for
+            ``epochs`` epochs.
         progress: show a tqdm progress bar.
     """
     if demos.batch_size.numel() == 0:
@@ -82,10 +90,22 @@ def pretrain_bc(
         criterion = "nll" if _is_stochastic(actor) else "mse"
     if criterion not in ("mse", "nll"):
         raise ValueError(f"unknown BC criterion {criterion!r}; expected 'mse' or 'nll'")
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
     data = demos.select("observation", "action").reshape(-1)
     generator = torch.Generator().manual_seed(seed) if seed is not None else None
+    n_val = int(round(val_fraction * data.shape[0])) if data.shape[0] > 1 else 0
+    split = torch.randperm(data.shape[0], generator=generator)
+    val, data = data[split[:n_val]], data[split[n_val:]]
+
+    def batch_loss(batch: TensorDictBase) -> torch.Tensor:
+        if criterion == "mse":
+            return bc_mse_loss(actor, batch)
+        return bc_nll_loss(actor, batch, low=action_low, high=action_high)
+
     optim = torch.optim.Adam(actor.parameters(), lr=lr)
     history: list[float] = []
+    best, best_state, stale = float("inf"), None, 0
     actor.train()
     bar = tqdm(range(epochs), desc=f"BC pre-training ({criterion})", disable=not progress)
     for _ in bar:
@@ -93,17 +113,28 @@ def pretrain_bc(
         total, count = 0.0, 0
         for start in range(0, data.shape[0], batch_size):
             batch = data[perm[start:start + batch_size]]
-            if criterion == "mse":
-                loss = bc_mse_loss(actor, batch)
-            else:
-                loss = bc_nll_loss(actor, batch, low=action_low, high=action_high)
+            loss = batch_loss(batch)
             optim.zero_grad()
             loss.backward()
             optim.step()
             total += loss.item() * batch.shape[0]
             count += batch.shape[0]
         history.append(total / count)
-        bar.set_postfix(loss=f"{history[-1]:.4f}")
+        postfix = {"loss": f"{history[-1]:.4f}"}
+        if n_val > 0:
+            with torch.no_grad():
+                val_loss = batch_loss(val).item()
+            postfix["val"] = f"{val_loss:.4f}"
+            if val_loss < best:
+                best, stale = val_loss, 0
+                best_state = {k: v.detach().clone() for k, v in actor.state_dict().items()}
+            else:
+                stale += 1
+        bar.set_postfix(postfix)
+        if n_val > 0 and stale >= patience:
+            break
+    if best_state is not None:
+        actor.load_state_dict(best_state)
     return history
 
 
