@@ -1,0 +1,178 @@
+"""The experiment harness (benchmarks/sample_efficiency.py, report.py,
+peg2d_trajectories.py): resume, reports, steps to 90 % success.
+
+The harness tests run the real recipe through one hydra multirun (joblib, 2
+jobs) with tiny budgets on Reach-2D."""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+TINY = ["env.total_frames=400", "env.frames_per_batch=200", "env.updates_per_batch=2",
+        "env.eval_every=400", "env.eval_episodes=1", "potential.epochs=2", "bc.epochs=2",
+        "demos.episodes=2", "td3.hidden=[32]", "td3.batch_size=32", "td3.demo_batch_size=16"]
+METRICS_FIELDS = ["step", "eval_success", "eval_return", "updates", "wall_time_s",
+                  "potential_scale"]
+
+
+def load(name: str):
+    """Import ``benchmarks/<name>.py`` (benchmarks/ is not a package)."""
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
+    module = sys.modules[name] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+report = load("report")
+
+
+def harness(out: Path, *args: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "RL_WARNINGS": "False"}
+    cmd = [sys.executable, str(BENCH / "sample_efficiency.py"), "--tasks", "reach2d",
+           "--qualities", "optimal", "--seeds", "0", "--jobs", "2", "--out", str(out),
+           *args, "--", *TINY]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=timeout)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc
+
+
+def write_cell(out: Path, task: str, quality: str, method: str, seed: int,
+               rows: list[tuple[int, float, float]], finished: bool = True,
+               env_steps: int | None = None) -> Path:
+    """A hand-written run folder: metrics rows (step, success, return) and a summary."""
+    run = out / "runs" / task / quality / method / f"seed{seed}"
+    run.mkdir(parents=True)
+    with open(run / "metrics.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(METRICS_FIELDS)
+        writer.writerows([(s, succ, ret, 0, 1.0, 1.0) for s, succ, ret in rows])
+    if finished:
+        (run / "summary.json").write_text(json.dumps({
+            "final_eval_success": rows[-1][1], "final_eval_return": rows[-1][2],
+            "env_steps": rows[-1][0] if env_steps is None else env_steps,
+            "wall_time_s": 10.0 + seed, "config": {"method_name": method}}))
+    return run
+
+
+def test_steps_to_success_first_eval_at_90_percent():
+    rows = [{"step": 0.0, "eval_success": 0.0}, {"step": 1000.0, "eval_success": 0.8},
+            {"step": 2000.0, "eval_success": 0.9}, {"step": 3000.0, "eval_success": 0.2},
+            {"step": 4000.0, "eval_success": 1.0}]
+    assert report.steps_to_success(rows) == 2000  # first reach, even if lost later
+    assert report.steps_to_success(rows, threshold=1.0) == 4000
+    assert report.steps_to_success(rows[:2]) is None
+    assert report.steps_to_success([]) is None
+    assert report.steps_to_success([{"step": 0.0, "eval_success": 1.0}]) == 0  # BC: at once
+
+
+def test_report_on_handwritten_runs_lists_missing_and_unfinished(tmp_path):
+    for seed, reach in ((0, 2000), (1, None)):
+        write_cell(tmp_path, "peg2d", "suboptimal", "shaping_nf", seed,
+                   [(0, 0.0, -40.0), (1000, 0.4, -30.0), (2000, 1.0 if reach else 0.6, -7.0),
+                    (3000, 1.0 if reach else 0.8, -7.0 if reach else -12.0)])
+    for seed in (0, 1):  # BC: no RL, a flat line
+        write_cell(tmp_path, "peg2d", "suboptimal", "bc", seed,
+                   [(0, 1.0, -18.0), (3000, 1.0, -18.0)], env_steps=0)
+    write_cell(tmp_path, "peg2d", "suboptimal", "td3", 0, [(0, 0.0, -40.0)], finished=False)
+    (tmp_path / "harness.json").write_text(json.dumps([{"cells": [
+        ["peg2d", "suboptimal", m, s] for m in ("td3", "bc", "shaping_nf") for s in (0, 1)]}]))
+
+    written = report.write_reports(tmp_path, quiet=True)
+    assert written == [tmp_path / "peg2d_suboptimal.md"]
+    for suffix in (".md", ".png", ".json", ".csv"):
+        assert (tmp_path / f"peg2d_suboptimal{suffix}").stat().st_size > 0
+    table = (tmp_path / "peg2d_suboptimal.md").read_text()
+    assert "| TD3+Shaping(NF) (`shaping_nf`) | 0,1 | 2000, not reached |" in table
+    assert "| BC (`bc`) | 0,1 | 0, 0 |" in table
+    assert "`td3` seed 0: unfinished" in table and "`td3`: no run folder for seed(s) 1" in table
+    data = json.loads((tmp_path / "peg2d_suboptimal.json").read_text())
+    nf = data["methods"]["shaping_nf"]
+    assert nf["final_eval_return"] == {"mean": pytest.approx(-9.5), "std": pytest.approx(2.5)}
+    assert nf["reached_90"] == 1 and nf["wall_time_s_mean"] == pytest.approx(10.5)
+    assert data["methods"]["td3"]["seeds"] == [] and data["methods"]["td3"]["missing"] == [1]
+    with open(tmp_path / "peg2d_suboptimal.csv") as fh:
+        status = {(r["method"], r["seed"]): r["status"] for r in csv.DictReader(fh)}
+    assert status[("td3", "0")] == "unfinished" and status[("td3", "1")] == "missing"
+    assert status[("shaping_nf", "1")] == "finished"
+
+
+def test_harness_skips_finished_cells_and_reruns_killed_ones(tmp_path):
+    """First invocation: one cell (bc). Then a killed td3 cell (partial metrics.csv,
+    no summary.json) is planted; the second invocation over {bc, td3} leaves the bc
+    cell untouched and reruns the td3 one from scratch; the report is written."""
+    harness(tmp_path, "--methods", "bc", "--no-report")
+    bc = tmp_path / "runs" / "reach2d" / "optimal" / "bc" / "seed0"
+    before = {n: ((bc / n).read_bytes(), (bc / n).stat().st_mtime_ns)
+              for n in ("summary.json", "metrics.csv")}
+    assert json.loads(before["summary.json"][0])["config"]["method_name"] == "bc"
+
+    killed = write_cell(tmp_path, "reach2d", "optimal", "td3", 0, [(0, 0.0, -99.0)],
+                        finished=False)
+    (killed / "actor.pt").write_bytes(b"partial")
+    proc = harness(tmp_path, "--methods", "bc", "td3")
+    assert "2 cells (1 already done)" in proc.stdout
+    assert {n: ((bc / n).read_bytes(), (bc / n).stat().st_mtime_ns)
+            for n in ("summary.json", "metrics.csv")} == before
+    summary = json.loads((killed / "summary.json").read_text())
+    assert summary["env_steps"] == 400 and summary["config"]["method_name"] == "td3"
+    rows = report.read_metrics(killed / "metrics.csv")
+    assert [r["step"] for r in rows] == [0.0, 400.0] and rows[0]["eval_return"] != -99.0
+    assert (killed / "actor.pt").read_bytes() != b"partial"
+
+    log = json.loads((tmp_path / "harness.json").read_text())
+    assert len(log) == 2 and log[1]["unfinished"] == [] and log[1]["launcher"] == "joblib"
+    assert "method=bc,td3" in log[1]["multirun"] and "skip_done=true" in log[1]["multirun"]
+    table = (tmp_path / "reach2d_optimal.md").read_text()
+    assert "| TD3 (`td3`) | 0 |" in table and "| BC (`bc`) | 0 |" in table
+    assert (tmp_path / "reach2d_optimal.png").stat().st_size > 0
+
+
+def test_harness_launcher_choice_and_sweeping_overrides(monkeypatch):
+    se = load("sample_efficiency")
+    assert se.choose_launcher("auto") == ("joblib", "")
+    assert se.choose_launcher("submitit_slurm") == ("submitit_slurm", "")
+    with pytest.raises(SystemExit, match="sweeps"):
+        se.check_overrides(["env.total_frames=400", "potential.scale=1,5"])
+    se.check_overrides(["env.total_frames=400", "td3.hidden=[32,32]"])  # a list, no sweep
+    args = se.hydra_arguments(se.ROOT / "benchmarks" / "results" / "x", ["peg2d"],
+                              ["suboptimal"], ["td3", "bc"], [0, 1], "submitit_slurm", 4, [])
+    assert "hydra.launcher.n_jobs=4" not in args and "method=td3,bc" in args
+    assert "hydra.sweep.dir=benchmarks/results/x/runs" in args and "seed=0,1" in args
+    monkeypatch.setattr(se.importlib.util, "find_spec", lambda name: None)
+    launcher, note = se.choose_launcher("auto")
+    assert launcher == "basic" and "hydra-joblib-launcher is not installed" in note
+
+
+def test_peg2d_trajectories_figure(tmp_path):
+    pytest.importorskip("mujoco")
+    import torch
+
+    from rlshape.envs import make_env
+    from rlshape.models import make_td3_actor
+
+    env = make_env("peg2d", start_noise=0.0)
+    run = tmp_path / "runs" / "peg2d" / "suboptimal" / "shaping_nf" / "seed0"
+    run.mkdir(parents=True)
+    torch.save(make_td3_actor(6, env.action_spec_unbatched, [32]).state_dict(), run / "actor.pt")
+    (run / "summary.json").write_text(json.dumps(
+        {"config": {"td3": {"hidden": [32]}, "method_name": "shaping_nf"}}))
+    env.close()
+    record = load("peg2d_trajectories").main(
+        ["--root", str(tmp_path), "--demo-episodes", "2", "--max-steps", "10"])
+    assert set(record["runs"]) == {"shaping_nf"} and len(record["missing"]) == 3
+    nf = record["runs"]["shaping_nf"]
+    assert nf["steps"] == 10 and len(nf["x"]) == 11 and -10.0 <= nf["return"] <= 0.0
+    assert (tmp_path / "peg2d_suboptimal_trajectories.png").stat().st_size > 0
+    assert json.loads((tmp_path / "peg2d_suboptimal_trajectories.json").read_text())["runs"]
