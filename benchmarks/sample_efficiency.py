@@ -204,7 +204,8 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                         help="demos.quality values: optimal suboptimal (pegs: suboptimal-lift)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3])
     parser.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),
-                        help="cells in parallel (joblib), one thread each; default: core count")
+                        help="cells in parallel (joblib launcher), one thread each; default: the core "
+                             "count (submitit: hydra.launcher.array_parallelism=...)")
     parser.add_argument("--launcher", default="auto",
                         help="hydra launcher: auto (joblib if installed, else basic), joblib, "
                              "basic, submitit_slurm, submitit_local")
