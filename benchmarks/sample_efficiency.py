@@ -145,9 +145,15 @@ def run_multirun(cmd: list[str], out: Path, cells: list[Cell], log_path: Path,
     done = lambda: sum(is_done(out, c) for c in cells)  # noqa: E731
     bar = tqdm(total=len(cells), initial=done(), unit="cell", desc="cells", dynamic_ncols=True)
     interactive = sys.stderr.isatty()
+
+    def interrupt(signum, frame):  # SIGTERM stops the multirun as Ctrl-C does
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
     with open(log_path, "a") as log:
         log.write(f"\n$ {shlex.join(cmd)}\n")
         log.flush()
+        # its own session: the multirun and its workers are stopped as one group
         proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
                                 start_new_session=True)
         try:
@@ -164,6 +170,8 @@ def run_multirun(cmd: list[str], out: Path, cells: list[Cell], log_path: Path,
             print(f"\ninterrupted: rerun the same command to resume ({done()}/{len(cells)} "
                   "cells done)", file=sys.stderr)
             raise
+        finally:
+            signal.signal(signal.SIGTERM, previous)
     bar.n = done()
     bar.close()
     return proc.returncode
@@ -279,4 +287,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        sys.exit(130)
