@@ -11,77 +11,49 @@ and the shaped losses are exactly the stock losses applied to the *total* critic
 * SAC critic (eq 4.8–4.10) and actor (eq 4.11): the same with ``a' ~ π(·|s')`` and
   the entropy term, which TorchRL enters as ``−α log π`` (standard SAC).
 
-So :class:`PotentialShapingLoss` hands TorchRL's loss a :class:`ShapedQValue`
-critic and otherwise leaves the loss untouched. Two pitfalls are handled here:
+So :class:`PotentialShapingLoss` hands TorchRL's loss a
+:class:`~rlshape.objectives.shaped_critic.ShapedQValue` critic and otherwise leaves
+the loss untouched: ``forward`` (with TorchRL's keyword-tensor interface and
+``select_out_keys``), ``set_keys``, the value estimators, lists of critics, any
+batch shape. Two pitfalls are handled here:
 
 * ``LossModule.convert_to_functional(..., expand_dim=num_qvalue_nets)`` re-samples
   every ``nn.Parameter`` of the critic module. The potential therefore is *not* a
-  submodule of the critic (nor of the loss): it is held by a :class:`_Shared`
-  reference that module copies and ``.to(...)`` do not follow. Its weights are
-  never in ``loss.parameters()``, never in an optimizer, never target-averaged.
+  submodule of the critic (nor of the loss): it is held by a reference that module
+  copies and ``.to(...)`` do not follow. Its weights are never in
+  ``loss.parameters()``, never in an optimizer, never target-averaged.
 * Φ(s,a) of a stored transition never changes while Φ is frozen: if the batch
   carries it under ``cache_key`` (unscaled; see :func:`rlshape.data.add_potential`),
   the critic's current-value call reads it instead of re-evaluating the potential.
-  The actor loss always drops that key so Φ is evaluated at the policy's action.
+  The actor loss and SAC's next-state value always drop that key, so Φ is
+  evaluated at the policy's actions.
 """
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from typing import Any
 
-from tensordict import TensorDictBase
+import torch
+import torchrl
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torchrl.data import Composite
 from torchrl.objectives import LossModule, SACLoss, TD3Loss
 
 from rlshape.data.buffers import evaluate_potential
+from rlshape.objectives.shaped_critic import (
+    POTENTIAL_ACTION_KEY,
+    PotentialOutsideVmap,
+    ShapedQValue,
+    _covered,
+    _Shared,
+    check_potential_output,
+    composite_action_error,
+    potential_name,
+)
 from rlshape.schedules import Schedule, make_schedule
-
-
-class _Shared:
-    """A reference that ``copy.deepcopy`` and ``nn.Module`` traversal do not follow."""
-
-    def __init__(self, potential: TensorDictModuleBase, schedule: Schedule) -> None:
-        self.potential = potential
-        self.schedule = schedule
-        self.step = 0
-
-    def __deepcopy__(self, memo: dict) -> "_Shared":
-        return self
-
-    @property
-    def scale(self) -> float:
-        return self.schedule(self.step)
-
-
-class ShapedQValue(TensorDictModuleBase):
-    """The total critic ``Q̃(s,a) + k_t·Φ(s,a)`` (eq 3.20) handed to TorchRL's losses.
-
-    Keys: in_keys are the critic's plus ``cache_key`` (optional: read when the batch
-    carries the cached unscaled Φ(s,a)); out_key is the critic's
-    (``"state_action_value"``), which holds the *total* value.
-
-    Args:
-        critic: the Q̃ network (a TensorDictModule); its parameters are the only
-            parameters of this module.
-        shared: the frozen potential and its scale schedule.
-        cache_key: key of the cached Φ(s,a) in stored transitions.
-    """
-
-    def __init__(self, critic: TensorDictModuleBase, shared: _Shared, cache_key: str) -> None:
-        super().__init__()
-        self.critic = critic
-        self._shared = shared
-        self.cache_key = cache_key
-        self.in_keys = [*critic.in_keys, cache_key]
-        self.out_keys = list(critic.out_keys)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        phi = tensordict.get(self.cache_key, None)
-        if phi is None:
-            phi = evaluate_potential(self._shared.potential, tensordict)
-        tensordict = self.critic(tensordict.exclude(self.cache_key))
-        key = self.out_keys[0]
-        return tensordict.set(key, tensordict.get(key) + self._shared.scale * phi)
 
 
 class PotentialShapingLoss(LossModule):
@@ -90,10 +62,25 @@ class PotentialShapingLoss(LossModule):
     ``PotentialShapingLoss(TD3Loss, actor_network=..., qvalue_network=...,
     potential=..., **base_kwargs)`` returns an instance of a subclass of both this
     class and ``base_loss_cls`` (``ShapedTD3Loss`` / ``ShapedSACLoss``), built with
-    ``qvalue_network`` replaced by :class:`ShapedQValue`. Everything else — target
-    networks, ``make_value_estimator``, ``forward`` and its ``loss_*`` keys, the
-    per-part methods (``actor_loss``, ``value_loss``, ``qvalue_v2_loss``, …),
-    :class:`~torchrl.objectives.SoftUpdate` — is the base loss's, unchanged.
+    each critic replaced by :class:`ShapedQValue` (``Q̃ + k_t·Φ``, eq 3.20).
+    Everything else — target networks, ``make_value_estimator`` (TD(0), TD(1),
+    TD(λ)), ``forward`` and its ``loss_*`` keys, keyword-tensor calls
+    (``loss(observation=..., action=..., next_reward=..., ...)``) and
+    ``select_out_keys``, ``set_keys``, the per-part methods (``actor_loss``,
+    ``value_loss``, ``qvalue_v2_loss``, …), :class:`~torchrl.objectives.SoftUpdate`
+    — is the base loss's, unchanged. With Φ ≡ 0 every output and gradient equals
+    the stock loss's (``tests/test_torchrl_parity.py``).
+
+    Which batch entries Φ reads: the potential's in_keys (``["observation",
+    "action"]`` for rlshape's potentials) are read under their own names, except
+    ``"action"``, which follows the loss's ``tensor_keys.action`` (so
+    ``loss.set_keys(action="act")`` moves Φ's action too, and a SAC actor with a
+    single-leaf composite action makes Φ read that leaf). Map any of them with
+    ``potential_keys``, e.g. ``potential_keys={"observation": "obs"}`` for a critic
+    and actor that read ``"obs"``; an explicit entry wins over ``set_keys``. The
+    critic need not read the action itself: Φ's inputs are added to the critic's
+    in_keys. Each non-action key must be read by the critic or the actor (the loss
+    has no other entries at s'), else the constructor raises ``ValueError``.
 
     Args:
         base_loss_cls: ``TD3Loss`` or ``SACLoss`` (or a subclass with the same
@@ -101,16 +88,24 @@ class PotentialShapingLoss(LossModule):
 
     Keyword Args:
         actor_network: the policy, as for the base loss.
-        qvalue_network: the shaped critic Q̃ (it learns Q̃ = Q* − Φ, eq 3.20).
-        potential: a frozen TensorDictModule with in_keys ``["observation",
-            "action"]`` and out_key ``"potential"`` (e.g. a fitted
-            :class:`~rlshape.potentials.FlowPotential`). It is not registered as a
-            submodule: move it to the loss's device yourself.
+        qvalue_network: the shaped critic Q̃ (it learns Q̃ = Q* − Φ, eq 3.20), or a
+            list of ``num_qvalue_nets`` critics with the same structure (SAC, TD3).
+        potential: a frozen TensorDictModule whose single out_key holds Φ of shape
+            ``[*batch, 1]`` (e.g. a fitted :class:`~rlshape.potentials.FlowPotential`).
+            It is not registered as a submodule: move it to the loss's device
+            yourself. Its output shape is checked at construction when the
+            potential declares ``observation_dim`` and ``action_dim`` (rlshape's
+            potentials do) or ``example_data`` is given, else at its first
+            evaluation; a wrong shape raises ``ValueError``.
         scale: multiplier ``k_t`` on the potential's output: a number, a
             :class:`~rlshape.schedules.Schedule` (read at every call with the step
             given to :meth:`set_step`), or ``None`` for 1.
         cache_key: key under which stored transitions may carry the unscaled
-            Φ(s,a) (default ``"potential"``, the potential's own out_key).
+            Φ(s,a) at the root (default ``"potential"``, the potential's own
+            out_key); it is never an input key of the loss.
+        potential_keys: ``{potential in_key: batch key}`` (see above).
+        example_data: optional batch of the loss's input data (e.g. a replay
+            sample) on which Φ is evaluated at construction to check its shape.
         **base_kwargs: passed unchanged to ``base_loss_cls`` (``action_spec``,
             ``policy_noise``, ``loss_function``, ``num_qvalue_nets``, …).
     """
@@ -125,6 +120,12 @@ class PotentialShapingLoss(LossModule):
                     f"(TD3Loss or SACLoss), got {base_loss_cls!r}"
                 )
             cls = _shaped_class(base_loss_cls)
+        # TensorDictModuleBase.__new__ turns a class's list ``in_keys``/``out_keys``
+        # (TD3Loss.out_keys) into properties, but only for the class instantiated:
+        # do it for the bases too, or ``select_out_keys`` fails on the subclass.
+        for klass in cls.__mro__[1:]:
+            if any(isinstance(klass.__dict__.get(k), (list, tuple)) for k in ("in_keys", "out_keys")):
+                TensorDictModuleBase.__new__(klass)
         return super().__new__(cls)
 
     def __init__(
@@ -132,20 +133,21 @@ class PotentialShapingLoss(LossModule):
         base_loss_cls: type[LossModule],
         *,
         actor_network: TensorDictModuleBase,
-        qvalue_network: TensorDictModuleBase,
+        qvalue_network: TensorDictModuleBase | list[TensorDictModuleBase],
         potential: TensorDictModuleBase,
         scale: float | Schedule | None = None,
-        cache_key: str = "potential",
+        cache_key: NestedKey = "potential",
+        potential_keys: Mapping[NestedKey, NestedKey] | None = None,
+        example_data: TensorDictBase | None = None,
         **base_kwargs: Any,
     ) -> None:
-        if isinstance(qvalue_network, (list, tuple)):
-            raise TypeError("PotentialShapingLoss takes one qvalue_network (copies are "
-                            "made by the base loss through num_qvalue_nets)")
-        if not set(potential.in_keys) <= set(qvalue_network.in_keys):
-            raise ValueError(
-                f"the potential reads {potential.in_keys}, which the critic's inputs "
-                f"{qvalue_network.in_keys} do not provide"
-            )
+        if len(potential.out_keys) != 1:
+            raise ValueError(f"the potential {potential_name(potential)} must have one "
+                             f"out_key (Φ), got {potential.out_keys}")
+        unknown = set(potential_keys or {}) - set(potential.in_keys)
+        if unknown:
+            raise ValueError(f"potential_keys maps {sorted(map(str, unknown))}, which are not "
+                             f"in_keys of the potential ({potential.in_keys})")
         if any(p.requires_grad for p in potential.parameters()):
             warnings.warn(
                 "the potential has trainable parameters; PotentialShapingLoss freezes it "
@@ -154,13 +156,20 @@ class PotentialShapingLoss(LossModule):
             )
         potential.requires_grad_(False).eval()
         shared = _Shared(potential, make_schedule(scale))
-        shaped = ShapedQValue(qvalue_network, shared, cache_key)
+        many = isinstance(qvalue_network, (list, tuple))
+        shaped = [ShapedQValue(q, shared, cache_key, potential_keys)
+                  for q in (qvalue_network if many else [qvalue_network])]
         # set before the base __init__, which calls our _make_vmap
         object.__setattr__(self, "_shared", shared)
-        object.__setattr__(self, "cache_key", cache_key)
-        base_loss_cls.__init__(
-            self, actor_network=actor_network, qvalue_network=shaped, **base_kwargs
-        )
+        object.__setattr__(self, "cache_key", shaped[0].cache_key)
+        base_loss_cls.__init__(self, actor_network=actor_network,
+                               qvalue_network=shaped if many else shaped[0], **base_kwargs)
+        for q in shaped:  # Φ's action follows set_keys from now on
+            q.loss_keys = self.tensor_keys
+        self._set_in_keys()
+        _check_potential_inputs(self.qvalue_network, actor_network,
+                                base_kwargs.get("action_spec") or getattr(actor_network, "spec", None))
+        _probe_potential(self.qvalue_network, example_data)
 
     # -- potential and its scale -------------------------------------------------
     @property
@@ -177,66 +186,126 @@ class PotentialShapingLoss(LossModule):
         """Tell the loss the current step ``t`` at which ``scale(t)`` is read."""
         self._shared.step = int(step)
 
+    # -- keys ---------------------------------------------------------------------
+    def _set_in_keys(self) -> None:
+        """The base loss's in_keys (they include Φ's inputs), less ``cache_key``:
+        the cache is optional, and keyword-tensor calls never carry it."""
+        super()._set_in_keys()
+        self._in_keys = [k for k in self._in_keys if k != self.cache_key]
+
     # -- Φ once for all critic copies -----------------------------------------------
     def _make_vmap(self) -> None:
-        """The base loss vmaps the critic over its ``num_qvalue_nets`` copies; Φ has
-        no per-copy parameters, so each vmapped critic call is wrapped to evaluate
-        Φ once, outside the vmap, and hand it in under ``cache_key``. (If a future
-        TorchRL renames these private attributes, nothing is wrapped and
-        :class:`ShapedQValue` evaluates Φ inside the vmap: slower, same values.)"""
+        """Wrap each vmapped critic call of the base loss so Φ, which has no
+        per-copy parameters, is evaluated once outside the vmap
+        (:class:`PotentialOutsideVmap`). These are private TorchRL attributes
+        (:data:`VMAPPED_CRITIC_CALLS`); if one is missing, Φ is evaluated inside the
+        vmap (same values, slower) and a RuntimeWarning says so —
+        ``tests/test_torchrl_parity.py`` fails on it."""
         super()._make_vmap()
-        for name, batched_input in _VMAPPED_CRITIC_CALLS:
+        calls = vmapped_critic_calls(self)
+        missing = [name for name, _ in calls if not callable(self.__dict__.get(name))]
+        if missing:
+            warnings.warn(
+                f"torchrl {torchrl.__version__}: {type(self).__mro__[2].__name__} has no "
+                f"{missing}; PotentialShapingLoss evaluates Φ inside the vmap over the "
+                "critic copies (same values, slower)", RuntimeWarning, stacklevel=2,
+            )
+        for name, batched_input in calls:
             fn = self.__dict__.get(name)
-            if fn is not None and not isinstance(fn, _PotentialOutsideVmap):
-                object.__setattr__(self, name, _PotentialOutsideVmap(
-                    fn, self._shared, self.cache_key, batched_input))
+            if callable(fn) and not isinstance(fn, PotentialOutsideVmap):
+                object.__setattr__(self, name, PotentialOutsideVmap(
+                    fn, self.qvalue_network, batched_input))
 
     # -- losses -----------------------------------------------------------------
-    # TorchRL's loss metaclass sets ``forward`` on every subclass, which would hide
-    # the base loss's ``forward`` behind ``LossModule.forward``: delegate explicitly.
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """The base loss's ``forward`` (same ``loss_*`` keys) on the shaped critic."""
-        return super().forward(tensordict)
-
     def actor_loss(self, tensordict: TensorDictBase):
-        """The base actor loss on ``Q̃ + k_t·Φ`` (eq 4.7 / 4.11)."""
-        return super().actor_loss(tensordict.exclude(self.cache_key))
+        """The base actor loss on ``Q̃ + k_t·Φ`` (eq 4.7 / 4.11): Φ at π's action."""
+        return super().actor_loss(_drop(tensordict, self.cache_key))
 
 
-# (attribute, whether its TensorDict input carries the critic-copy dimension)
-_VMAPPED_CRITIC_CALLS = (
-    ("_vmap_qvalue_network00", True),  # TD3Loss
-    ("_vmap_qnetworkN0", False),  # SACLoss
-    ("_vmap_qnetwork00", True),  # SACLoss (v1)
-)
+# TorchRL's loss metaclass gives every subclass a ``forward``; ours would hide the
+# base loss's (``@dispatch``-decorated) ``forward`` behind ``LossModule.forward``.
+# With it deleted, ShapedTD3Loss.forward is TD3Loss.forward, keyword calls included.
+del PotentialShapingLoss.forward
 
 
-class _PotentialOutsideVmap:
-    """A base loss's vmapped critic call with Φ evaluated once for all copies."""
-
-    def __init__(self, fn, shared: _Shared, cache_key: str, batched_input: bool) -> None:
-        self.fn, self.shared, self.cache_key = fn, shared, cache_key
-        self.batched_input = batched_input
-
-    def __call__(self, tensordict: TensorDictBase, params: TensorDictBase) -> TensorDictBase:
-        if self.cache_key not in tensordict.keys():
-            tensordict = tensordict.clone(False)
-            potential = self.shared.potential
-            if self.batched_input and _copies_are_views(tensordict, potential.in_keys):
-                # TD3 expands one batch over the copies: evaluate the first only.
-                phi = evaluate_potential(potential, tensordict[0])
-                phi = phi.expand(tensordict.shape[0], *phi.shape)
-            else:
-                phi = evaluate_potential(potential, tensordict)
-            tensordict.set(self.cache_key, phi)
-        return self.fn(tensordict, params)
+#: (private attribute of the base loss, whether its input carries the copy dim)
+VMAPPED_CRITIC_CALLS: dict[type, tuple[tuple[str, bool], ...]] = {
+    TD3Loss: (("_vmap_qvalue_network00", True),),
+    SACLoss: (("_vmap_qnetworkN0", False), ("_vmap_qnetwork00", True)),  # 00: SAC v1
+}
 
 
-def _copies_are_views(tensordict: TensorDictBase, keys: list) -> bool:
-    """True when every input is expanded (stride 0) along the copy dimension."""
-    return all(
-        tensordict.get(k).ndim > 0 and tensordict.get(k).stride(0) == 0 for k in keys
-    )
+def vmapped_critic_calls(loss: LossModule) -> list[tuple[str, bool]]:
+    """The base loss's vmapped critic calls that :class:`PotentialShapingLoss` wraps."""
+    for base, calls in VMAPPED_CRITIC_CALLS.items():
+        if isinstance(loss, base):
+            if base is SACLoss and getattr(loss, "_version", 2) != 1:
+                calls = calls[:1]
+            return list(calls)
+    return []
+
+
+def _drop(tensordict: TensorDictBase, key: NestedKey) -> TensorDictBase:
+    return tensordict.exclude(key) if tensordict.get(key, None) is not None else tensordict
+
+
+def _check_potential_inputs(qvalue: ShapedQValue, actor: TensorDictModuleBase,
+                            action_spec: Any) -> None:
+    """Every non-action input of Φ must be an entry the loss has at s and s', and a
+    composite action Φ follows must have one leaf (else ``potential_keys`` maps it)."""
+    potential = qvalue._shared.potential
+    readable = [*qvalue.critic.in_keys, *actor.in_keys]
+    action = qvalue.action_key  # raises for SAC's list of composite-action leaves
+    if POTENTIAL_ACTION_KEY in potential.in_keys and POTENTIAL_ACTION_KEY not in qvalue.potential_keys:
+        spec = _spec_at(action_spec, action)
+        if isinstance(spec, Composite) and len(list(spec.keys(True, True))) != 1:
+            raise ValueError(composite_action_error(potential, action, list(spec.keys(True, True))))
+    for key, source in qvalue.potential_sources():
+        if source == action or _covered(source, readable):
+            continue
+        hint = [k for k in qvalue.critic.in_keys if k in actor.in_keys] or [
+            k for k in qvalue.critic.in_keys if k != action]
+        hint = hint[0] if len(hint) == 1 else "<batch key>"
+        raise ValueError(
+            f"the potential {potential_name(potential)} reads {key!r} from the batch key "
+            f"{source!r}, which neither the critic (in_keys {qvalue.critic.in_keys}) nor "
+            f"the actor (in_keys {actor.in_keys}) reads, so the loss has no such entry at "
+            f"s'; map it: PotentialShapingLoss(..., potential_keys={{{key!r}: {hint!r}}})"
+        )
+
+
+def _spec_at(spec: Any, key: NestedKey) -> Any:
+    if not isinstance(spec, Composite):
+        return None
+    try:
+        return spec[key]
+    except KeyError:
+        return None
+
+
+def _probe_potential(qvalue: ShapedQValue, example_data: TensorDictBase | None) -> None:
+    """Evaluate Φ once at construction, when inputs are known, to check its shape."""
+    potential = qvalue._shared.potential
+    if example_data is not None:
+        inputs = qvalue.potential_input(example_data)
+    else:
+        dims = (getattr(potential, "observation_dim", None), getattr(potential, "action_dim", None))
+        if list(potential.in_keys) != ["observation", POTENTIAL_ACTION_KEY] or not all(
+            isinstance(d, int) for d in dims
+        ):
+            return  # checked at the first evaluation instead
+        ref = next(iter([*potential.parameters(), *potential.buffers()]), torch.empty(0))
+        batch = (2, 3)  # a 2-D batch: Φ must keep every batch dim
+        inputs = TensorDict({k: torch.zeros(*batch, d, dtype=ref.dtype, device=ref.device)
+                             for k, d in zip(potential.in_keys, dims)}, batch)
+    flags = {m: m.__dict__["_warned_unfitted"] for m in potential.modules()
+             if "_warned_unfitted" in m.__dict__}
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # e.g. "evaluated before .fit": not the user's call
+        phi = potential(inputs).get(potential.out_keys[0])
+    for module, flag in flags.items():
+        module.__dict__["_warned_unfitted"] = flag
+    check_potential_output(potential, phi, inputs.batch_size)
 
 
 def _shaped_class(base_loss_cls: type[LossModule]) -> type:
@@ -260,6 +329,10 @@ class ShapedSACLoss(PotentialShapingLoss, SACLoss):
     def __init__(self, base_loss_cls: type[LossModule] = SACLoss, **kwargs: Any) -> None:
         PotentialShapingLoss.__init__(self, base_loss_cls, **kwargs)
 
+    def qvalue_v2_loss(self, tensordict: TensorDictBase):
+        """The base critic loss (eq 4.8–4.10); a cached Φ is never read at s'."""
+        return super().qvalue_v2_loss(_drop(tensordict, ("next", self.cache_key)))
+
 
 __all__ = ["PotentialShapingLoss", "ShapedQValue", "ShapedTD3Loss", "ShapedSACLoss",
-           "evaluate_potential"]
+           "evaluate_potential", "VMAPPED_CRITIC_CALLS", "vmapped_critic_calls"]
