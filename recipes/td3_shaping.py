@@ -75,7 +75,8 @@ def main(cfg: DictConfig) -> dict:
     # 2. Shaping potential: fit K members (batched), then frozen
     potential = fit_potential_from_config(cfg.potential, demos, obs_dim, act_dim,
                                           seed=cfg.seed, progress=cfg.progress, device=device,
-                                          exploration_noise=cfg.td3.exploration_noise)
+                                          exploration_noise=cfg.td3.exploration_noise,
+                                          gamma=cfg.td3.gamma)
     schedule = schedule_from_config(cfg.potential)  # k_t multiplier (§4.4.5)
 
     # 3. Actor and critic; BC initialisation (eq 4.13)
@@ -105,11 +106,17 @@ def main(cfg: DictConfig) -> dict:
 
     # 5. Replay: 1-step (+ n-step) buffer, demo buffer for the actor, cached Φ(s,a)
     hybrid = cfg.td3.bc_lambda is not None  # the TD3+BC(λ) baseline's BC term needs demos
+    actor_demos = potential is not None or hybrid  # demo states in the actor update
+    # demo transitions in the critic batches: for every method that uses the demos
+    # (shaping, TD3+BC, BC-init), so the baselines get the same critic data
+    critic_demos = actor_demos or cfg.bc.epochs > 0
     replay = ShapingReplay(
         cfg.td3.buffer_size, cfg.td3.batch_size, gamma=cfg.td3.gamma, nstep=cfg.td3.nstep,
         nstep_capacity=cfg.td3.nstep_buffer_size,
-        demos=demos if potential is not None or hybrid else None,
-        demo_batch_size=cfg.td3.demo_batch_size, potential=potential, device=device,
+        demos=demos if actor_demos or critic_demos else None,
+        demo_batch_size=cfg.td3.demo_batch_size if actor_demos else 0, potential=potential,
+        demo_critic_fraction=cfg.td3.demo_critic_fraction if critic_demos else 0.0,
+        device=device,
     )
     policy = make_exploration_policy(actor, action_spec, noise_std=cfg.td3.exploration_noise,
                                      random_prob=cfg.td3.random_action_prob, device=device)
@@ -126,7 +133,8 @@ def main(cfg: DictConfig) -> dict:
                            max_steps=cfg.env.horizon)
         row = {"step": env_steps, "eval_success": metrics["success"],
                "eval_return": metrics["return"], "updates": num_updates,
-               "wall_time_s": time.time() - start_time, "potential_scale": schedule(env_steps)}
+               "wall_time_s": time.time() - start_time, "potential_scale": schedule(env_steps),
+               "potential_k": float(potential.scale) if potential is not None else 0.0}
         if cfg.diagnostics and len(replay) > 0:  # ∇Q̃ vs ∇Φ at π(s), drift from the demos
             diag = actor_diagnostics(loss, actor, replay.buffer.sample(), diag_demos)
             row.update({f"diag/{k}": round(v, 5) for k, v in diag.items()})

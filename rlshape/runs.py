@@ -180,26 +180,40 @@ def make_task(cfg: Any, device: torch.device) -> Task:
 
 def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim: int, *,
                               seed: int, progress: bool, device: torch.device,
-                              exploration_noise: float | None = None):
+                              exploration_noise: float | None = None,
+                              gamma: float | None = None):
     """Build, fit (batched over the ensemble) and freeze the potential described by
     a recipe's ``potential`` config; ``None`` when ``cfg.kind == "none"``.
 
     A flow's ``action_smoothing`` left at ``null`` is set to ``exploration_noise``
     (when given): Φ then keeps its slope towards the demonstrated actions out to
-    the noise the exploring policy adds (see ``PotentialBase.smoothing_std``)."""
+    the noise the exploring policy adds (see ``PotentialBase.smoothing_std``).
+    ``scale: auto`` chooses k after fitting with
+    :func:`rlshape.potentials.auto_scale` (needs ``exploration_noise`` and
+    ``gamma``; ``auto_scale_target`` is its target), and prints it."""
     from rlshape.models import make_potential
 
     extra = {k: cfg[k] for k in ("action_smoothing", "observation_smoothing")
              if cfg.get(k) is not None}
     if cfg.kind in ("nf", "flow") and "action_smoothing" not in extra and exploration_noise:
         extra["action_smoothing"] = float(exploration_noise)
+    auto = cfg.scale == "auto"
+    if auto and (exploration_noise is None or gamma is None):
+        raise ValueError("potential.scale=auto needs the exploration noise and gamma")
     potential = make_potential(cfg.kind, observation_dim, action_dim, ensemble=cfg.ensemble,
-                               scale=cfg.scale, grad_penalty=cfg.grad_penalty, **extra)
+                               scale=1.0 if auto else float(cfg.scale),
+                               grad_penalty=cfg.grad_penalty, **extra)
     if potential is not None:
         fit_kwargs = {} if cfg.epochs is None else {"epochs": cfg.epochs}
         if cfg.get("val_fraction") is not None:  # 0: fit on every demo pair (Algorithm 2)
             fit_kwargs["val_fraction"] = cfg.val_fraction
         potential.fit(demos, progress=progress, seed=seed, **fit_kwargs)
+        if auto:
+            from rlshape.potentials import auto_scale
+
+            k = auto_scale(potential, demos, exploration_noise=exploration_noise, gamma=gamma,
+                           target=float(cfg.get("auto_scale_target", 0.2)), seed=seed)
+            print(f"potential.scale=auto: k = {k:.3g}")
         potential.to(device)
     return potential
 

@@ -210,3 +210,64 @@ def test_actor_diagnostics_measure_the_gradients_of_eq_4_7():
     stock = TD3Loss(actor_network=actor, qvalue_network=critic, action_spec=spec)
     plain = actor_diagnostics(stock, actor, states)
     assert "rl/grad_phi" not in plain and plain["rl/grad_q"] >= 0
+
+
+# -- k from the Φ–σ² drop at the exploration noise --------------------------------------
+def test_auto_scale_sets_k_from_the_drop_at_the_exploration_noise():
+    """Φ/k = −‖a‖² on demos with a = 0: Δ(σ) = E‖clip(σε)‖² ≈ 2σ² (2-d actions), so
+    k = target / ((1 − γ)·2σ²)."""
+    from tensordict.nn import TensorDictModule
+    from rlshape.potentials import action_noise_drop, auto_scale
+
+    class Quadratic(torch.nn.Module):
+        observation_dim, action_dim, scale = 1, 2, 1.0
+
+        def potential(self, obs, act, scale=None):
+            out = -act.pow(2).sum(-1, keepdim=True)
+            return out if scale is None else out * scale
+
+    phi = Quadratic()
+    demos = TensorDict({"observation": torch.zeros(64, 1), "action": torch.zeros(64, 2)}, [64])
+    drop = action_noise_drop(phi, demos, 0.1, num_samples=20000)
+    assert drop == pytest.approx(2 * 0.01, rel=0.05)
+    k = auto_scale(phi, demos, exploration_noise=0.1, gamma=0.95, target=0.2, num_samples=20000)
+    assert k == pytest.approx(0.2 / (0.05 * drop), rel=1e-6) and phi.scale == k
+
+    class Flat(Quadratic):
+        def potential(self, obs, act, scale=None):
+            return torch.zeros(*act.shape[:-1], 1)
+
+    flat = Flat()
+    with pytest.warns(UserWarning, match="does not fall"):
+        assert auto_scale(flat, demos, exploration_noise=0.1, gamma=0.95) == 1.0
+    with pytest.raises(ValueError, match="gamma"):
+        auto_scale(phi, demos, exploration_noise=0.1, gamma=1.0)
+
+
+# -- demo transitions in the critic batches (DDPGfD / RLPD style) -----------------------
+def _transitions(n: int, reward: float) -> TensorDict:
+    flags = torch.zeros(n, 1, dtype=torch.bool)
+    return TensorDict({
+        "observation": torch.randn(n, 2), "action": torch.randn(n, 2),
+        "next": TensorDict({"observation": torch.randn(n, 2), "reward": torch.full((n, 1), reward),
+                            "done": flags, "terminated": flags, "truncated": flags}, [n]),
+    }, [n])
+
+
+def test_demo_critic_fraction_mixes_demo_transitions_with_their_rewards():
+    from helpers import linear_potential
+
+    demos = _transitions(10, 0.0)  # demo rewards 0, RL rewards −1: the rows are told apart
+    phi = linear_potential([1.0, 0, 0, 0])
+    replay = ShapingReplay(100, 8, gamma=0.9, demos=demos, demo_critic_fraction=0.25,
+                           potential=phi)
+    replay.extend(_transitions(20, -1.0))
+    batch = replay.sample_critic()
+    assert batch.shape == (8,)
+    assert int((batch["next", "reward"] == 0).sum()) == 2           # 25 % of 8
+    torch.testing.assert_close(batch["potential"], batch["observation"][:, :1])  # Φ cached
+    with pytest.raises(ValueError, match="needs demo transitions"):
+        ShapingReplay(100, 8, gamma=0.9, demo_critic_fraction=0.5,
+                      demos=demos.exclude(("next", "reward")))
+    with pytest.raises(ValueError, match="demo_critic_fraction"):
+        ShapingReplay(100, 8, gamma=0.9, demos=demos, demo_critic_fraction=1.0)

@@ -21,7 +21,8 @@ demos:
 potential:
   kind: nf               # nf | gan | none (plain TD3, or TD3 + BC-init with bc.epochs > 0)
   ensemble: 2            # K members, averaged (§4.4.4)
-  scale: 1.0             # k in eq 4.1 / 4.2
+  scale: auto            # k in eq 4.1 / 4.2; auto: k·Δ = auto_scale_target/(1−γ), Δ = Φ's drop at the exploration noise (rlshape.potentials.auto_scale)
+  auto_scale_target: 0.2
   grad_penalty: null     # η (eq 3.30 / 3.33); null = the potential's default
   epochs: null           # null = the potential's default
   val_fraction: null     # held-out share of the demos for early stopping; null = the potential's default (0: fit on all, Algorithm 2)
@@ -42,6 +43,7 @@ td3:
   gamma: ${env.gamma}
   batch_size: 256
   demo_batch_size: 128   # demo states added to each actor update (§4.4.2); 0 disables
+  demo_critic_fraction: 0.25 # share of each critic batch from demo transitions (real rewards; DDPGfD/RLPD); 0 = thesis (Algorithm 2)
   hidden: [256, 256, 256]
   actor_lr: 1e-3
   critic_lr: 1e-3

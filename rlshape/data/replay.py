@@ -33,6 +33,13 @@ class ShapingReplay:
             RL states, a fixed ratio).
         potential: frozen potential whose Φ(s,a) is cached at insertion under
             ``cache_key``, or ``None``.
+        demo_critic_fraction: share of every critic batch drawn from the demo
+            *transitions* (their real sparse rewards and next states, which the
+            demo rollouts carry), as in DDPGfD / RLPD. ``0`` (the thesis,
+            Algorithm 2) keeps the critic off the demos. Q-learning on logged
+            transitions is off-policy-correct, so sub-optimal demos do not bias
+            the critic; they teach it Q̃ at the demonstrated actions, where Φ is
+            highest and the RL buffer (noisy actions) is thinnest.
     """
 
     def __init__(
@@ -47,13 +54,21 @@ class ShapingReplay:
         demo_batch_size: int = 128,
         potential: TensorDictModuleBase | None = None,
         cache_key: str = "potential",
+        demo_critic_fraction: float = 0.0,
         device: torch.device | str = "cpu",
     ) -> None:
         if nstep < 1:
             raise ValueError(f"nstep must be >= 1, got {nstep}")
+        if not 0.0 <= demo_critic_fraction < 1.0:
+            raise ValueError(f"demo_critic_fraction must be in [0, 1), got {demo_critic_fraction}")
         self.nstep = nstep
         self.batch_size = batch_size
-        one_step_batch = batch_size if nstep == 1 else batch_size - batch_size // 2
+        demo_critic_batch = int(round(demo_critic_fraction * batch_size))
+        rl_batch = batch_size - demo_critic_batch
+        one_step_batch = rl_batch if nstep == 1 else rl_batch - batch_size // 2
+        if one_step_batch < 1:
+            raise ValueError(f"batch_size {batch_size} leaves no 1-step RL transitions with "
+                             f"demo_critic_fraction={demo_critic_fraction} and nstep={nstep}")
         self.buffer = make_replay_buffer(capacity, one_step_batch, device=device)
         self.nstep_buffer = None
         if nstep > 1:
@@ -67,6 +82,22 @@ class ShapingReplay:
         )
         self.potential = potential
         self.cache_key = cache_key
+        self.demo_transitions = None
+        if demo_critic_batch > 0:
+            if demos is None:
+                raise ValueError("demo_critic_fraction > 0 needs demos")
+            keys = ["observation", "action", ("next", "observation"), ("next", "reward"),
+                    ("next", "done"), ("next", "terminated")]
+            missing = [k for k in keys if k not in demos.keys(True)]
+            if missing:
+                raise ValueError(f"demo_critic_fraction > 0 needs demo transitions; the demos "
+                                 f"lack {missing}")
+            data = demos.select(*keys).reshape(-1).to(device)
+            if potential is not None:
+                data = add_potential(potential, data, cache_key)
+            self.demo_transitions = make_replay_buffer(data.shape[0], demo_critic_batch,
+                                                       device=device)
+            self.demo_transitions.extend(data)
 
     def __len__(self) -> int:
         return len(self.buffer)
@@ -86,11 +117,14 @@ class ShapingReplay:
             self.nstep_buffer.empty()
 
     def sample_critic(self) -> TensorDictBase:
-        """A critic batch: 1-step transitions, mixed with n-step ones if enabled."""
-        batch = self.buffer.sample()
+        """A critic batch: 1-step transitions, mixed with n-step ones and demo
+        transitions if enabled (only the keys all parts share are kept)."""
+        parts = [self.buffer.sample()]
         if self.nstep_buffer is not None and len(self.nstep_buffer) > 0:
-            return mix_batches(batch, self.nstep_buffer.sample())
-        return mix_batches(batch)
+            parts.append(self.nstep_buffer.sample())
+        if self.demo_transitions is not None:
+            parts.append(self.demo_transitions.sample())
+        return mix_batches(*parts)
 
     def sample_demos(self) -> TensorDictBase:
         """A batch of demonstration ``(s, a)`` pairs (for BC terms)."""

@@ -4,12 +4,14 @@
 * :class:`GANPotential` — Φ = k·(D_ψ(s,a) − b), D_ψ a WGAN-GP critic (eq 4.2).
 * :class:`EnsemblePotential` — mean of K potentials, trainable batched (§4.4.4).
 * :func:`potential_vs_noise` / :func:`plot_potential_vs_noise` — the Φ–σ² curve (§5.4);
-  :func:`plot_potential_heatmap` — Φ over a 2-D state plane (fig 5.2).
+  :func:`plot_potential_heatmap` — Φ over a 2-D state plane (fig 5.2);
+  :func:`auto_scale` — k from the Φ–σ² drop at the exploration noise.
 
 All potentials are TensorDictModules with ``in_keys == ["observation", "action"]`` and
 ``out_keys == ["potential"]``; ``potential(obs, act)`` is the scaled value,
 ``potential(obs, act, scale=None)`` / ``raw(obs, act)`` the unscaled one.
 """
+from .autoscale import action_noise_drop, auto_scale
 from .base import InputNormalizer, PotentialBase
 from .diagnostics import NoiseCurve, plot_potential_heatmap, plot_potential_vs_noise, potential_vs_noise
 from .ensemble import EnsemblePotential
@@ -17,6 +19,8 @@ from .flow import FlowPotential
 from .gan import GANPotential
 
 __all__ = [
+    "action_noise_drop",
+    "auto_scale",
     "EnsemblePotential",
     "FlowPotential",
     "GANPotential",
