@@ -197,6 +197,8 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
              if cfg.get(k) is not None}
     if cfg.kind in ("nf", "flow") and "action_smoothing" not in extra and exploration_noise:
         extra["action_smoothing"] = float(exploration_noise)
+    if cfg.kind in ("nf", "flow") and cfg.get("offset_margin") is not None:
+        extra["offset_margin"] = float(cfg.offset_margin)
     auto = cfg.scale == "auto"
     if auto and (exploration_noise is None or gamma is None):
         raise ValueError("potential.scale=auto needs the exploration noise and gamma")

@@ -1,0 +1,127 @@
+"""Shape of Φ around the demonstrations (the Φ–σ² diagnostic of §5.4, with gradients).
+
+For each potential variant, fitted (K=2, batched) on a task's demonstrations,
+evaluate at every demo state with the demo action plus Gaussian noise σ (raw
+action units, clipped to the action box) and report, per σ:
+
+* ``phi``  — mean Φ (k = 1);
+* ``grad`` — median ‖∇ₐΦ‖;
+* ``flat`` — the fraction of pairs where ∇ₐΦ is exactly 0 (Φ saturated at its floor);
+* ``cos``  — mean cosine between ∇ₐΦ and the direction back to the demo action
+  (1: Φ pulls the perturbed action back to the demonstration; 0: no pull).
+
+σ = 0.2 is the recipes' exploration noise: a useful Φ is neither flat nor
+direction-less there. Variants: ``thesis`` (b = e⁻⁵, η = 1, no input floors, no
+smoothing, 20 % held out — the landed defaults before issue 7), ``floors`` (input
+std floors only), ``rlshape`` (the current defaults: floors, smoothing, automatic b),
+for the NF and GAN potentials.
+
+    python benchmarks/potential_shape.py --task peg2d --quality suboptimal
+Writes benchmarks/results/potential_shape/<task>_<quality>.{json,png}.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+from rlshape.envs import expert_demos
+from rlshape.potentials import EnsemblePotential, FlowPotential, GANPotential
+
+OLD = dict(obs_std_floor=0.0, action_std_floor=0.0, action_smoothing=0.0,
+           observation_smoothing=0.0)
+VARIANTS = {
+    "nf/thesis": (FlowPotential, dict(OLD, offset=math.exp(-5.0), grad_penalty=1.0),
+                  dict(val_fraction=0.2, patience=20, epochs=500)),
+    "nf/floors": (FlowPotential, dict(offset=math.exp(-5.0), grad_penalty=1.0,
+                                      action_smoothing=0.0, observation_smoothing=0.0),
+                  dict(val_fraction=0.2, patience=20, epochs=500)),
+    "nf/rlshape": (FlowPotential, {}, {}),
+    "gan/thesis": (GANPotential, OLD, {}),
+    "gan/rlshape": (GANPotential, {}, {}),
+}
+SIGMAS = [0.0, 0.05, 0.1, 0.2, 0.4]
+
+
+def shape(phi, demos: TensorDict, sigmas: list[float], seed: int = 1) -> dict:
+    obs, act = demos["observation"], demos["action"]
+    gen = torch.Generator().manual_seed(seed)
+    out = {}
+    for sigma in sigmas:
+        a = (act + sigma * torch.randn(act.shape, generator=gen)).clamp(-1, 1).requires_grad_(True)
+        value = phi(TensorDict({"observation": obs, "action": a}, [obs.shape[0]]))["potential"]
+        (grad,) = torch.autograd.grad(value.sum(), a)
+        norm = grad.norm(dim=-1)
+        back = act - a.detach()
+        moved = back.norm(dim=-1) > 1e-6
+        cos = (grad * back).sum(-1) / (norm * back.norm(dim=-1) + 1e-9)
+        out[str(sigma)] = {
+            "phi": round(value.mean().item(), 3),
+            "grad": round(norm.median().item(), 3),
+            "flat": round((norm < 1e-6).float().mean().item(), 3),
+            "cos": round(cos[moved].mean().item(), 3) if moved.any() else None,
+        }
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--task", default="peg2d")
+    parser.add_argument("--quality", default="suboptimal")
+    parser.add_argument("--episodes", type=int, default=40)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    parser.add_argument("--out", default="benchmarks/results/potential_shape")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    demos = expert_demos(args.task, args.episodes, quality=args.quality, seed=0)
+    obs_dim, act_dim = demos["observation"].shape[-1], demos["action"].shape[-1]
+    results = {"task": args.task, "quality": args.quality, "pairs": demos.shape[0],
+               "sigmas": SIGMAS, "variants": {}}
+    for name in args.variants:
+        cls, kwargs, fit_kwargs = VARIANTS[name]
+        torch.manual_seed(0)
+        start = time.time()
+        phi = EnsemblePotential.fit_members(lambda: cls(obs_dim, act_dim, **kwargs), demos,
+                                            num_members=2, progress=False, **fit_kwargs)
+        fit_s = time.time() - start
+        results["variants"][name] = {"fit_s": round(fit_s, 1), "curve": shape(phi, demos, SIGMAS)}
+        print(name, json.dumps(results["variants"][name]), flush=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"{args.task}_{args.quality}"
+    stem.with_suffix(".json").write_text(json.dumps(results, indent=2))
+    plot(results, stem.with_suffix(".png"))
+
+
+def plot(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for name, res in results["variants"].items():
+        curve = res["curve"]
+        xs = [float(s) for s in curve]
+        for ax, key in zip(axes, ("phi", "grad", "flat")):
+            ax.plot(xs, [curve[s][key] for s in curve], marker="o", label=name)
+    for ax, label in zip(axes, ("mean Φ (k=1)", "median ‖∇ₐΦ‖", "fraction with ∇ₐΦ = 0")):
+        ax.set_xlabel("action noise σ (raw units)")
+        ax.set_ylabel(label)
+        ax.axvline(0.2, color="grey", ls=":", lw=1)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"Φ around the demos: {results['task']} ({results['quality']}, "
+                 f"{results['pairs']} pairs); dotted: exploration noise")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
