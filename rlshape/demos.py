@@ -90,7 +90,7 @@ def _info(args: argparse.Namespace) -> int:
         "path": str(args.path), "transitions": demos.shape[0], "episodes": n_eps,
         "observation_dim": demos["observation"].shape[-1],
         "action_dim": demos["action"].shape[-1],
-        **{k: v for k, v in meta.items() if k not in ("keys",)},
+        **{k: v for k, v in meta.items() if k not in ("keys", "files")},
     }, indent=2))
     return 0
 

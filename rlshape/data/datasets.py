@@ -10,8 +10,9 @@ also store ``("next", "observation")``, ``("next", "reward")``, ``("next",
   dataset unless ``overwrite=True``, and writes into a temporary sibling directory
   first, renamed into place only once complete, so a failure never leaves a
   half-written dataset behind.
-* :func:`load_demos` reads it back into memory and validates it (optionally
-  against an env's observation/action sizes and action bounds).
+* :func:`load_demos` reads it back into memory (read-only, refusing missing,
+  truncated or corrupted files: :mod:`rlshape.data.integrity`) and validates it
+  (optionally against an env's observation/action sizes and action bounds).
 * :func:`export_minari` / :func:`import_minari` convert to and from a Minari
   dataset (``minari`` package, hdf5 backend: ``pip install 'minari[hdf5]'``).
 """
@@ -29,6 +30,8 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+
+from rlshape.data.integrity import load_memmap_verified, read_json, record_files
 
 FORMAT_NAME = "rlshape-demos"
 FORMAT_VERSION = 1
@@ -157,7 +160,8 @@ def save_demos(demos: TensorDictBase, path: str | os.PathLike, *, overwrite: boo
 
     Raises ``FileExistsError`` if ``path`` exists and ``overwrite`` is false. The
     data are written to a temporary directory beside ``path`` and renamed into
-    place only once complete.
+    place only once complete. The metadata key ``"files"`` (reserved) records
+    every file's size and SHA-256, which :func:`load_demos` checks.
     """
     validate_demos(demos)
     path = Path(path)
@@ -173,6 +177,7 @@ def save_demos(demos: TensorDictBase, path: str | os.PathLike, *, overwrite: boo
             "num_transitions": int(demos.batch_size[0]),
             "keys": sorted(_key_name(k) for k in demos.keys(True, True)),
             **(metadata or {}),
+            "files": record_files(tmp, exclude=(META_FILE,)),
         }
         (tmp / META_FILE).write_text(json.dumps(meta, indent=2))
         if path.exists():  # overwrite: move the old one aside only now
@@ -199,18 +204,22 @@ def load_demos(
 ) -> TensorDictBase:
     """Load a dataset written by :func:`save_demos` into memory and validate it.
 
+    The files are only read. One missing, truncated or with another SHA-256 than
+    recorded at save time raises ``ValueError`` naming it; a dataset saved before
+    checksums were recorded loads with a warning that it cannot be verified.
     With ``env`` (a TorchRL env), the observation/action sizes and the action
     bounds are read from its specs; explicit arguments take precedence.
     """
     path = Path(path)
     if not path.is_dir():
         raise FileNotFoundError(f"no demo dataset at {path}")
-    meta_file = path / META_FILE
-    if meta_file.exists():
-        meta = json.loads(meta_file.read_text())
-        if meta.get("format") != FORMAT_NAME or meta.get("version", 0) > FORMAT_VERSION:
-            raise ValueError(f"{path} is not an rlshape demo dataset of a supported version: {meta}")
-    demos = TensorDict.load_memmap(path).to_tensordict()
+    meta = read_json(path / META_FILE, label="demo dataset")
+    if meta is not None and (meta.get("format") != FORMAT_NAME
+                             or meta.get("version", 0) > FORMAT_VERSION):
+        raise ValueError(f"{path} is not an rlshape demo dataset of a supported version: {meta}")
+    meta = meta or {}
+    demos = load_memmap_verified(path, meta.get("files"), exclude=(META_FILE,),
+                                 expected_keys=meta.get("keys"), label="demo dataset")
     checks = _env_bounds(env) if env is not None else {}
     given = {"observation_dim": observation_dim, "action_dim": action_dim,
              "action_low": action_low, "action_high": action_high}
