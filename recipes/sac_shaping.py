@@ -31,6 +31,7 @@ from rlshape.runs import (
     make_task,
     schedule_from_config,
     select_device,
+    validate_config,
 )
 
 
@@ -48,6 +49,7 @@ def main(cfg: DictConfig) -> dict:
     task = make_task(cfg, device)
     env, eval_env, demos, action_spec = task.env, task.eval_env, task.demos, task.action_spec
     obs_dim, act_dim = task.observation_dim, task.action_dim
+    validate_config(cfg, demos.shape[0])  # clear errors for inconsistent values
 
     # 2. Shaping potential (fitted, frozen) and its scale schedule
     potential = fit_potential_from_config(cfg.potential, demos, obs_dim, act_dim,

@@ -43,6 +43,7 @@ from rlshape.runs import (
     make_task,
     schedule_from_config,
     select_device,
+    validate_config,
 )
 
 
@@ -65,6 +66,7 @@ def main(cfg: DictConfig) -> dict:
     task = make_task(cfg, device)
     env, eval_env, demos, action_spec = task.env, task.eval_env, task.demos, task.action_spec
     obs_dim, act_dim = task.observation_dim, task.action_dim
+    validate_config(cfg, demos.shape[0])  # clear errors for inconsistent values
 
     if cfg.td3.bc_lambda is not None and cfg.potential.kind != "none":
         warnings.warn(f"td3.bc_lambda={cfg.td3.bc_lambda} with potential.kind="

@@ -178,6 +178,48 @@ def make_task(cfg: Any, device: torch.device) -> Task:
                 action_spec.shape[-1], demos)
 
 
+POTENTIAL_KINDS: tuple[str, ...] = ("nf", "flow", "gan", "none")
+
+
+def validate_config(cfg: Any, num_demo_pairs: int) -> None:
+    """Refuse a recipe config whose values contradict each other or the task.
+
+    Called by the recipes once the demos are built, before anything is fitted.
+    ``cfg`` holds ``env``, ``potential`` and one algorithm section, ``td3`` or
+    ``sac``. Checks: ``env.name`` is a task and ``potential.kind`` a potential
+    (the valid names are listed); ``1 <= nstep <= env.horizon``; the demo batch
+    of the actor update (used with a potential or ``td3.bc_lambda``) is not above
+    ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in ``[0, 1)``. The env
+    and method *config groups* are checked by Hydra itself, which lists the
+    available options. Raises ``ValueError`` listing every problem found.
+    """
+    from rlshape.envs import TASK_NAMES
+
+    problems = []
+    if cfg.env.name not in TASK_NAMES:
+        problems.append(f"env.name={cfg.env.name!r} is not a known task; valid: "
+                        f"{', '.join(TASK_NAMES)}")
+    kind = cfg.potential.kind
+    if kind is not None and kind not in POTENTIAL_KINDS:
+        problems.append(f"potential.kind={kind!r} is not a potential; valid: "
+                        f"{', '.join(POTENTIAL_KINDS)}")
+    algo = "td3" if "td3" in cfg else "sac"
+    section = cfg[algo]
+    if not 1 <= section.nstep <= cfg.env.horizon:
+        problems.append(f"{algo}.nstep={section.nstep} must be between 1 and the episode "
+                        f"length env.horizon={cfg.env.horizon}")
+    uses_demos = kind not in (None, "none") or section.get("bc_lambda") is not None
+    batch = section.demo_batch_size
+    if batch < 0 or (uses_demos and batch > num_demo_pairs):
+        problems.append(f"{algo}.demo_batch_size={batch} must be between 0 and the "
+                        f"{num_demo_pairs} demo pairs (raise demos.episodes or lower it)")
+    fraction = section.get("demo_critic_fraction")
+    if fraction is not None and not 0.0 <= fraction < 1.0:
+        problems.append(f"{algo}.demo_critic_fraction={fraction} must be in [0, 1)")
+    if problems:
+        raise ValueError("inconsistent config:\n  " + "\n  ".join(problems))
+
+
 def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim: int, *,
                               seed: int, progress: bool, device: torch.device,
                               exploration_noise: float | None = None,
@@ -255,4 +297,5 @@ def plot_learning_curve(rows: list[dict[str, float]], path: str | Path, title: s
 
 
 __all__ = ["RunRecorder", "Task", "clear_partial_run", "finished_summary", "make_task", "plot_learning_curve", "select_device",
-           "fit_potential_from_config", "schedule_from_config"]
+           "fit_potential_from_config", "schedule_from_config", "validate_config",
+           "POTENTIAL_KINDS"]

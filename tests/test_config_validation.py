@@ -1,0 +1,97 @@
+"""Inconsistent recipe configs are refused with a message that names the valid values."""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from rlshape.envs import TASK_NAMES
+from rlshape.runs import POTENTIAL_KINDS, validate_config
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = ROOT / "recipes" / "config"
+METHODS = sorted(p.stem for p in (CONFIG_DIR / "method").glob("*.yaml"))
+
+
+def _cfg(algo: str = "td3", **sections) -> OmegaConf:
+    """A minimal recipe config (Reach-2D values) with ``sections`` merged in."""
+    base = {
+        "env": {"name": "reach2d", "horizon": 20},
+        "potential": {"kind": "nf"},
+        algo: {"nstep": 1, "demo_batch_size": 128,
+               **({"demo_critic_fraction": 0.25, "bc_lambda": None} if algo == "td3" else {})},
+    }
+    return OmegaConf.merge(base, sections)
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_consistent_config_passes(algo):
+    validate_config(_cfg(algo), num_demo_pairs=200)
+    validate_config(_cfg(algo, **{algo: {"nstep": 20, "demo_batch_size": 200}}), 200)
+
+
+@pytest.mark.parametrize("algo, override, message", [
+    ("td3", {"env": {"name": "reach3d"}}, "env.name='reach3d' is not a known task; valid: "
+     + ", ".join(TASK_NAMES)),
+    ("sac", {"potential": {"kind": "vae"}}, "potential.kind='vae' is not a potential; valid: "
+     + ", ".join(POTENTIAL_KINDS)),
+    ("td3", {"td3": {"nstep": 21}}, "td3.nstep=21 must be between 1 and the episode length "
+     "env.horizon=20"),
+    ("sac", {"sac": {"nstep": 0}}, "sac.nstep=0 must be between 1"),
+    ("td3", {"td3": {"demo_batch_size": 201}}, "td3.demo_batch_size=201 must be between 0 and "
+     "the 200 demo pairs"),
+    ("sac", {"sac": {"demo_batch_size": -1}}, "sac.demo_batch_size=-1"),
+    ("td3", {"td3": {"demo_critic_fraction": 1.0}}, "td3.demo_critic_fraction=1.0 must be in [0, 1)"),
+    ("td3", {"td3": {"demo_critic_fraction": -0.1}}, "td3.demo_critic_fraction=-0.1"),
+])
+def test_inconsistent_config_is_refused(algo, override, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        validate_config(_cfg(algo, **override), num_demo_pairs=200)
+
+
+def test_every_problem_is_reported_at_once():
+    cfg = _cfg(env={"name": "nope"}, potential={"kind": "x"}, td3={"nstep": 50})
+    with pytest.raises(ValueError) as err:
+        validate_config(cfg, 200)
+    assert str(err.value).count("\n") == 3  # header + 3 problems
+
+
+def test_demo_batch_is_free_when_the_actor_uses_no_demos():
+    # plain TD3 / BC-init: the actor update draws no demo states
+    validate_config(_cfg(potential={"kind": "none"}, td3={"demo_batch_size": 128}), 10)
+    with pytest.raises(ValueError, match="demo_batch_size"):  # TD3+BC(λ) does
+        validate_config(_cfg(potential={"kind": "none"}, td3={"bc_lambda": 0.01}), 10)
+
+
+@pytest.mark.parametrize("recipe", ["td3_shaping", "sac_shaping"])
+@pytest.mark.filterwarnings("ignore:The version_base parameter is deprecated")
+def test_hydra_names_the_valid_envs_and_methods(recipe):
+    """Unknown config-group names are Hydra's errors; they list the options."""
+    assert sorted(p.stem for p in (CONFIG_DIR / "env").glob("*.yaml")) == sorted(TASK_NAMES)
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        with pytest.raises(Exception, match="Could not find 'env/reach3d'") as err:
+            compose(recipe, overrides=["env=reach3d"])
+        assert all(f"\t{name}\n" in str(err.value) + "\n" for name in TASK_NAMES)
+        if recipe == "td3_shaping":
+            with pytest.raises(Exception, match="Could not find 'method/foo'") as err:
+                compose(recipe, overrides=["method=foo"])
+            assert all(f"\t{name}\n" in str(err.value) + "\n" for name in METHODS)
+        for env in TASK_NAMES:  # every shipped env config is consistent
+            cfg = compose(recipe, overrides=[f"env={env}"])
+            validate_config(cfg, num_demo_pairs=cfg.env.demo_episodes * cfg.env.horizon)
+
+
+def test_recipe_refuses_a_bad_value_before_fitting(tmp_path):
+    env = {**os.environ, "RL_WARNINGS": "False", "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, str(ROOT / "recipes" / "td3_shaping.py"), "progress=false",
+           f"hydra.run.dir={tmp_path}", "demos.episodes=2", "td3.nstep=25"]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    assert "td3.nstep=25 must be between 1 and the episode length env.horizon=20" in proc.stderr
+    assert not (tmp_path / "metrics.csv").exists()
