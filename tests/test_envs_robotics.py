@@ -140,7 +140,7 @@ def test_peg2d_is_planar():
     torch.testing.assert_close(rollout["next", "observation"][:, 1], y0.expand(10), atol=2e-3, rtol=0)
     demos = expert_demos("peg2d", 2)
     assert (demos["action"][:, 1] == 0).all()
-    assert peg.GOAL[1] == pytest.approx(float(y0))
+    assert peg.GOAL[1] == pytest.approx(float(y0), abs=1e-4)  # start noise settles within µm
 
 
 def test_peg_action_scale_and_gripper_channel_ignored():

@@ -14,7 +14,7 @@ def test_specs(batch_size):
 
 
 def test_dynamics_reward_and_success_by_hand():
-    env = make_env("reach2d")
+    env = make_env("reach2d", start_noise=0.0)  # the nominal start, no reset noise
     td = env.reset()
     torch.testing.assert_close(td["observation"], torch.tensor([-0.8, -0.8]))
     td["action"] = torch.tensor([3.0, -0.5])  # clipped to [-1, 1]
@@ -29,8 +29,8 @@ def test_optimal_expert_scores_minus_seven_in_eight_moves():
     assert rewards.sum(1).tolist() == [-7.0] * 3
     assert demos["next", "is_success"].view(3, 20)[:, 7:].all()  # stays in the goal set
     assert demos["next", "is_success"].view(3, 20)[:, :7].logical_not().all()
-    first = demos[demos["episode"] == 0]
-    torch.testing.assert_close(first["action"][:8], torch.ones(8, 2))
+    fixed = expert_demos("reach2d", 1, start_noise=0.0)  # from (−0.8, −0.8) exactly
+    torch.testing.assert_close(fixed["action"][:8], torch.ones(8, 2))
 
 
 def test_suboptimal_expert_is_slower_and_noise_is_applied():
