@@ -84,10 +84,6 @@ def main(cfg: DictConfig) -> dict:
     # 3. Actor and critic; BC initialisation (eq 4.13)
     actor = make_td3_actor(obs_dim, action_spec, cfg.td3.hidden, device=device)
     critic = make_critic(obs_dim, act_dim, cfg.td3.hidden, device=device)
-    if cfg.td3.target_update not in ("epoch", "step"):
-        raise ValueError(f"td3.target_update must be 'epoch' or 'step', got {cfg.td3.target_update!r}")
-    if cfg.bc.only and cfg.bc.epochs <= 0:
-        raise ValueError("bc.only=true needs bc.epochs > 0 (it evaluates the BC-trained actor)")
     if cfg.bc.epochs > 0:
         pretrain_bc(actor, demos.to(device), epochs=cfg.bc.epochs, batch_size=cfg.bc.batch_size,
                     lr=cfg.bc.lr, criterion="mse", val_fraction=cfg.bc.val_fraction,

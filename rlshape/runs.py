@@ -8,6 +8,7 @@ import csv
 import importlib.util
 import json
 import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
@@ -138,8 +139,6 @@ def clear_partial_run(run_dir: str | Path) -> None:
     """Remove what an interrupted run left in ``run_dir`` (``metrics.csv``, its
     logs, the curve and the actor), so a restarted run starts clean. A finished
     run (one with ``summary.json``) is never touched."""
-    import shutil
-
     run_dir = Path(run_dir)
     if (run_dir / "summary.json").exists():
         return
@@ -189,7 +188,8 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     ``sac``. Checks: ``env.name`` is a task and ``potential.kind`` a potential
     (the valid names are listed); ``1 <= nstep <= env.horizon``; the demo batch
     of the actor update (used with a potential or ``td3.bc_lambda``) is not above
-    ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in ``[0, 1)``. The env
+    ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in ``[0, 1)``;
+    ``td3.target_update`` is ``epoch`` or ``step``; ``bc.only`` has BC epochs. The env
     and method *config groups* are checked by Hydra itself, which lists the
     available options. Raises ``ValueError`` listing every problem found.
     """
@@ -216,6 +216,12 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     fraction = section.get("demo_critic_fraction")
     if fraction is not None and not 0.0 <= fraction < 1.0:
         problems.append(f"{algo}.demo_critic_fraction={fraction} must be in [0, 1)")
+    target_update = section.get("target_update")
+    if target_update is not None and target_update not in ("epoch", "step"):
+        problems.append(f"{algo}.target_update={target_update!r} must be 'epoch' or 'step'")
+    bc = cfg.get("bc")
+    if bc is not None and bc.get("only") and bc.epochs <= 0:
+        problems.append("bc.only=true needs bc.epochs > 0 (it evaluates the BC-trained actor)")
     if problems:
         raise ValueError("inconsistent config:\n  " + "\n  ".join(problems))
 

@@ -49,6 +49,8 @@ def test_consistent_config_passes(algo):
     ("sac", {"sac": {"demo_batch_size": -1}}, "sac.demo_batch_size=-1"),
     ("td3", {"td3": {"demo_critic_fraction": 1.0}}, "td3.demo_critic_fraction=1.0 must be in [0, 1)"),
     ("td3", {"td3": {"demo_critic_fraction": -0.1}}, "td3.demo_critic_fraction=-0.1"),
+    ("td3", {"td3": {"target_update": "cycle"}}, "td3.target_update='cycle' must be 'epoch' or 'step'"),
+    ("td3", {"bc": {"only": True, "epochs": 0}}, "bc.only=true needs bc.epochs > 0"),
 ])
 def test_inconsistent_config_is_refused(algo, override, message):
     with pytest.raises(ValueError, match=re.escape(message)):

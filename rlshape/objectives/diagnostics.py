@@ -49,8 +49,8 @@ def _grad_stats(loss: LossModule, actor: TensorDictModuleBase, states: TensorDic
             out["q_tilde_demo_action"] = critic(td_demo).get("state_action_value").mean().item()
         if potential is not None:
             with torch.no_grad():
-                out["phi_demo_action"] = scale * potential(
-                    td_demo.set("action", demo_actions)).get(potential.out_keys[0]).mean().item()
+                out["phi_demo_action"] = scale * potential(td_demo).get(
+                    potential.out_keys[0]).mean().item()
     return out
 
 
