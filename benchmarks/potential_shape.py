@@ -25,13 +25,14 @@ import argparse
 import json
 import math
 import time
+import warnings
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 
 from rlshape.envs import expert_demos
-from rlshape.potentials import EnsemblePotential, FlowPotential, GANPotential
+from rlshape.potentials import EnsemblePotential, FlowPotential, GANPotential, auto_scale
 
 OLD = dict(obs_std_floor=0.0, action_std_floor=0.0, action_smoothing=0.0,
            observation_smoothing=0.0)
@@ -44,8 +45,25 @@ VARIANTS = {
     "nf/rlshape": (FlowPotential, {}, {}),
     "gan/thesis": (GANPotential, OLD, {}),
     "gan/rlshape": (GANPotential, {}, {}),
+    # η sensitivity of the current defaults (§5.4: η sets the width of the decreasing region)
+    "nf/rlshape-eta1": (FlowPotential, dict(grad_penalty=1.0), {}),
+    "nf/rlshape-eta10": (FlowPotential, dict(grad_penalty=10.0), {}),
+    "gan/rlshape-eta10": (GANPotential, dict(grad_penalty=10.0), {}),
+    "gan/rlshape-eta100": (GANPotential, dict(grad_penalty=100.0), {}),
 }
+#: the variants run when --variants is not given (the η variants are opt-in)
+DEFAULT_VARIANTS = ["nf/thesis", "nf/floors", "nf/rlshape", "gan/thesis", "gan/rlshape"]
 SIGMAS = [0.0, 0.05, 0.1, 0.2, 0.4]
+
+
+def task_config(task: str):
+    """``recipes/config/env/<task>.yaml``: the recipe's γ and demo episodes for the task."""
+    from omegaconf import OmegaConf
+
+    path = Path(__file__).resolve().parents[1] / "recipes" / "config" / "env" / f"{task}.yaml"
+    if not path.exists():
+        raise SystemExit(f"unknown task {task!r}: no {path}")
+    return OmegaConf.load(path)
 
 
 def shape(phi, demos: TensorDict, sigmas: list[float], seed: int = 1) -> dict:
@@ -73,14 +91,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", default="peg2d")
     parser.add_argument("--quality", default="suboptimal")
-    parser.add_argument("--episodes", type=int, default=40)
-    parser.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="demo episodes (default: the task's env config demo_episodes)")
+    parser.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS, choices=list(VARIANTS))
+    parser.add_argument("--gamma", type=float, default=None,
+                        help="discount for the automatic k (default: the task's env config)")
+    parser.add_argument("--exploration-noise", type=float, default=0.2)
     parser.add_argument("--out", default="benchmarks/results/potential_shape")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    demos = expert_demos(args.task, args.episodes, quality=args.quality, seed=0)
+    env_cfg = task_config(args.task)
+    episodes = args.episodes if args.episodes is not None else int(env_cfg.demo_episodes)
+    demos = expert_demos(args.task, episodes, quality=args.quality, seed=0)
     obs_dim, act_dim = demos["observation"].shape[-1], demos["action"].shape[-1]
-    results = {"task": args.task, "quality": args.quality, "pairs": demos.shape[0],
+    gamma = args.gamma if args.gamma is not None else float(env_cfg.gamma)
+    results = {"task": args.task, "quality": args.quality, "pairs": demos.shape[0], "episodes": episodes, "gamma": gamma,
                "sigmas": SIGMAS, "variants": {}}
     for name in args.variants:
         cls, kwargs, fit_kwargs = VARIANTS[name]
@@ -89,7 +114,14 @@ def main() -> None:
         phi = EnsemblePotential.fit_members(lambda: cls(obs_dim, act_dim, **kwargs), demos,
                                             num_members=2, progress=False, **fit_kwargs)
         fit_s = time.time() - start
-        results["variants"][name] = {"fit_s": round(fit_s, 1), "curve": shape(phi, demos, SIGMAS)}
+        # the k that potential.scale=auto would choose (k·Δ = 0.2/(1−γ)); Φ–σ² at any other
+        # k is this curve times k, so one fit per η gives the whole (k, η) picture
+        with warnings.catch_warnings(record=True):
+            warnings.simplefilter("always")
+            k = auto_scale(phi, demos, exploration_noise=args.exploration_noise, gamma=gamma)
+        phi.scale = 1.0
+        results["variants"][name] = {"fit_s": round(fit_s, 1), "auto_k": round(k, 3),
+                                     "curve": shape(phi, demos, SIGMAS)}
         print(name, json.dumps(results["variants"][name]), flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
