@@ -263,7 +263,7 @@ def test_state_dict_round_trip(request, name, demos):
     else:
         fresh = EnsemblePotential([FlowPotential(2, 2, **SMALL_FLOW) for _ in range(2)])
     fresh.load_state_dict(phi.state_dict())
-    fresh.eval()
+    fresh.freeze()  # frozen like the fitted one, so both take the same (fused) path
     obs, act = _perturbed(demos, 0.3)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # loaded stats count as fitted: no warning

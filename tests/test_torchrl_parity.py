@@ -73,8 +73,10 @@ def base_kwargs(kind: str, num_q: int = 2, version: int = 2, keys: dict = DEFAUL
 
 
 def build_pair(kind: str, *, keys: dict = DEFAULT, estimator=None, critics: int = 0,
-               potential=None, **kw):
-    """(stock, shaped) with the same actor and the same critic weights."""
+               potential=None, fused: bool = False, **kw):
+    """(stock, shaped) with the same actor and the same critic weights. The exact
+    (atol=0) tests run the wrapper over TorchRL's own TD3 code (``fused=False``);
+    the fused TD3 update is compared to float tolerance in test_fused_update.py."""
     base = TD3Loss if kind == "td3" else SACLoss
     actor, critic = make_nets(kind, keys)
     if critics:  # a list of distinct critics
@@ -85,7 +87,7 @@ def build_pair(kind: str, *, keys: dict = DEFAULT, estimator=None, critics: int 
     pkeys = {} if keys["obs"] == "observation" else {"observation": keys["obs"]}
     shaped = PotentialShapingLoss(base, actor_network=actor, qvalue_network=critic,
                                   potential=potential or zero_potential(), potential_keys=pkeys,
-                                  **kwargs)
+                                  fused=fused, **kwargs)
     for name in ("qvalue_network_params", "target_qvalue_network_params"):
         src, dst = getattr(stock, name), getattr(shaped, name)["critic"]
         for k, v in src.items(True, True):

@@ -53,6 +53,7 @@ from rlshape.objectives.shaped_critic import (
     composite_action_error,
     potential_name,
 )
+from rlshape.objectives.fused_td3 import FusedTD3, _td, fused_option
 from rlshape.schedules import Schedule, make_schedule
 
 
@@ -106,6 +107,10 @@ class PotentialShapingLoss(LossModule):
         potential_keys: ``{potential in_key: batch key}`` (see above).
         example_data: optional batch of the loss's input data (e.g. a replay
             sample) on which Φ is evaluated at construction to check its shape.
+        fused: TD3 only: compute ``value_loss`` / ``actor_loss`` as batched tensor
+            code (:class:`~rlshape.objectives.fused_td3.FusedTD3`: same losses and
+            gradients to float rounding, several times less overhead); ``None``
+            (default) = on for TD3, off for SAC; ``False`` runs TorchRL's code.
         **base_kwargs: passed unchanged to ``base_loss_cls`` (``action_spec``,
             ``policy_noise``, ``loss_function``, ``num_qvalue_nets``, …).
     """
@@ -139,6 +144,7 @@ class PotentialShapingLoss(LossModule):
         cache_key: NestedKey = "potential",
         potential_keys: Mapping[NestedKey, NestedKey] | None = None,
         example_data: TensorDictBase | None = None,
+        fused: bool | None = None,
         **base_kwargs: Any,
     ) -> None:
         if len(potential.out_keys) != 1:
@@ -162,6 +168,7 @@ class PotentialShapingLoss(LossModule):
         # set before the base __init__, which calls our _make_vmap
         object.__setattr__(self, "_shared", shared)
         object.__setattr__(self, "cache_key", shaped[0].cache_key)
+        object.__setattr__(self, "fused", fused_option(fused, base_loss_cls))
         base_loss_cls.__init__(self, actor_network=actor_network,
                                qvalue_network=shaped if many else shaped[0], **base_kwargs)
         for q in shaped:  # Φ's action follows set_keys from now on
@@ -316,11 +323,35 @@ def _shaped_class(base_loss_cls: type[LossModule]) -> type:
     return type(f"Shaped{base_loss_cls.__name__}", (PotentialShapingLoss, base_loss_cls), {})
 
 
-class ShapedTD3Loss(PotentialShapingLoss, TD3Loss):
-    """TD3 + shaping (eq 4.5–4.7); build it through :class:`PotentialShapingLoss`."""
+class ShapedTD3Loss(PotentialShapingLoss, FusedTD3, TD3Loss):
+    """TD3 + shaping (eq 4.5–4.7); build it through :class:`PotentialShapingLoss`.
+
+    With ``fused`` on (the default) the losses run as :class:`FusedTD3` code on
+    ``Q̃_i + k_t·Φ``: Φ once per critic call (read from ``cache_key`` for the
+    current pairs when the batch carries it), never inside the critic copies."""
 
     def __init__(self, base_loss_cls: type[LossModule] = TD3Loss, **kwargs: Any) -> None:
         PotentialShapingLoss.__init__(self, base_loss_cls, **kwargs)
+
+    def _critic_module(self) -> tuple[TensorDictModuleBase, tuple]:
+        return self.qvalue_network.critic, ("critic",)
+
+    def _input_keys(self) -> list:
+        return list(self.qvalue_network.in_keys[:-1]) if (
+            self.qvalue_network.in_keys[-1] == self.cache_key) else list(self.qvalue_network.in_keys)
+
+    def _cached_phi(self, tensordict: TensorDictBase) -> torch.Tensor | None:
+        return tensordict.get(self.cache_key, None)
+
+    def _potential_at(self, inputs: dict, batch: torch.Size,
+                      cached: torch.Tensor | None) -> torch.Tensor:
+        qvalue = self.qvalue_network
+        if cached is not None:
+            phi = check_potential_output(qvalue._shared.potential, cached, batch,
+                                         f"cached under {self.cache_key!r}: got")
+        else:
+            phi = qvalue.evaluate_potential(_td(inputs, list(batch)))
+        return self._shared.scale * phi
 
 
 class ShapedSACLoss(PotentialShapingLoss, SACLoss):

@@ -211,6 +211,10 @@ class PotentialBase(TensorDictModuleBase):
 
     def raw(self, observation: Tensor, action: Tensor) -> Tensor:
         """Unscaled potential Φ/k, shape ``[*batch, 1]``, differentiable in the inputs."""
+        from .fused import fused_raw  # frozen and fitted: all members' layers batched
+
+        if (out := fused_raw(self, [self], observation, action)) is not None:
+            return out[0]
         _check_sizes(observation, action, self.observation_dim, self.action_dim)
         if not self.is_fitted and not self._warned_unfitted:
             warnings.warn(

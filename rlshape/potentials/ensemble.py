@@ -20,6 +20,7 @@ from tensordict import TensorDictBase
 from torch import nn, Tensor
 
 from .base import _DEFAULT, PotentialBase, fit_stacked
+from .fused import fused_raw
 
 __all__ = ["EnsemblePotential"]
 
@@ -90,11 +91,23 @@ class EnsemblePotential(PotentialBase):
 
     def raw(self, observation: Tensor, action: Tensor) -> Tensor:
         """Mean of the members' unscaled potentials, shape ``[*batch, 1]``."""
-        return torch.stack([m.raw(observation, action) for m in self.members]).mean(0)
+        return self._member_raws(observation, action).mean(0)
+
+    def _member_raws(self, observation: Tensor, action: Tensor) -> Tensor:
+        """``[K, *batch, 1]``: one batched pass when the members are fusable
+        (:mod:`~rlshape.potentials.fused`), else member by member."""
+        out = fused_raw(self, list(self.members), observation, action)
+        if out is None:
+            out = torch.stack([m.raw(observation, action) for m in self.members])
+        return out
 
     def potential(self, observation: Tensor, action: Tensor, scale: Any = _DEFAULT) -> Tensor:
         """Mean of members' Φ_k (own scales); ``scale=k`` → k·raw, ``None`` → raw."""
         if scale is _DEFAULT:
+            scales = [m.scale for m in self.members]
+            if all(isinstance(k, (int, float)) for k in scales):  # Σ_k k_k·raw_k / K
+                raws = self._member_raws(observation, action)
+                return torch.stack([r * k for r, k in zip(raws.unbind(0), scales)]).mean(0)
             return torch.stack([m.potential(observation, action) for m in self.members]).mean(0)
         out = self.raw(observation, action)
         return out if scale is None else out * scale

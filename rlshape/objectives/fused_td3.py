@@ -1,0 +1,353 @@
+"""TorchRL's TD3 losses computed as plain batched tensor code (thesis eq 4.5–4.7).
+
+TorchRL's ``TD3Loss`` evaluates its networks through ``TensorDictParams.to_module``
+and ``vmap`` over the critic copies, building and selecting TensorDicts at every
+step; on a small CPU that bookkeeping costs as much as the matmuls of a 3×256
+update. :class:`FusedTD3` computes the *same* losses from the *same* parameters
+(``loss.actor_network_params``, ``loss.qvalue_network_params`` and their targets,
+so optimisers, :class:`~torchrl.objectives.SoftUpdate` and ``state_dict`` are
+untouched) with one ``baddbmm`` per critic layer for all copies:
+
+* critic (eq 4.5–4.6): ``a' = clip(π'(s') + clip(ε, ±c), low, high)`` with
+  ``ε ~ N(0, σ²)`` drawn first with ``randn_like`` (TorchRL's order, so a seeded
+  run draws the same noise), ``Q_tot,i = Q̃_i + k_t·Φ``, target from the loss's
+  own value estimator on ``min_i Q'_tot,i(s', a')``, loss
+  ``Σ_i reduce(ℓ(Q_tot,i(s, a), y))``;
+* actor (eq 4.7): ``−(Q̃_1(s, π(s)) + k_t·Φ(s, π(s)))``; the gradient flows through
+  copy 1 only (as in TorchRL, which uses ``[0]``), so the other copies are
+  evaluated without a graph, for the ``state_action_value_actor`` metadata.
+
+It applies when the actor is a chain of ``TensorDictModule(MLP)`` /
+``TanhModule`` steps from one observation key to the action, each critic is a
+``TensorDictModule`` over a TorchRL ``MLP`` (or ``nn.Sequential``) of ``Linear``
+layers and parameter-free activations, and no prioritised weights are in the
+batch; a probe at construction compares it with the modules' own outputs. Where
+any of this fails, the base ``TD3Loss`` code runs (same values).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.utils import NestedKey
+from torch import nn, Tensor
+from torchrl.modules import MLP, TanhModule
+from torchrl.objectives import TD3Loss
+from torchrl.objectives.utils import distance_loss
+
+__all__ = ["FusedTD3", "FusedTD3Loss", "MLPPlan", "ActorPlan"]
+
+_ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU, nn.Identity)
+
+
+def _names(root: nn.Module) -> dict[int, tuple[str, ...]]:
+    return {id(m): tuple(n.split(".")) if n else () for n, m in root.named_modules()}
+
+
+def _flatten(seq: nn.Module) -> list[nn.Module] | None:
+    if isinstance(seq, nn.Linear) or isinstance(seq, _ACTIVATIONS):
+        return [seq]
+    if not isinstance(seq, nn.Sequential):
+        return None
+    out: list[nn.Module] = []
+    for layer in seq:
+        sub = _flatten(layer)
+        if sub is None:
+            return None
+        out += sub
+    return out
+
+
+class MLPPlan:
+    """A ``TensorDictModule`` over an MLP as ``(weight key, bias key)`` / activation
+    steps into the loss's parameter TensorDict; inputs are concatenated (as
+    TorchRL's ``MLP`` does)."""
+
+    def __init__(self, steps: list, in_features: int) -> None:
+        self.steps, self.in_features = steps, in_features
+
+    @classmethod
+    def of(cls, module: TensorDictModuleBase, names: dict[int, tuple]) -> "MLPPlan | None":
+        if type(module) is not TensorDictModule and not isinstance(module, TensorDictModule):
+            return None
+        net = module.module
+        if len(module.in_keys) > 1 and not isinstance(net, MLP):
+            return None
+        if isinstance(net, MLP) and getattr(net, "_reshape_out", False):
+            return None
+        layers = _flatten(net)
+        if not layers or not isinstance(layers[0], nn.Linear):
+            return None
+        steps: list = []
+        for layer in layers:
+            if isinstance(layer, nn.Linear):
+                if layer.bias is None:
+                    return None
+                name = names[id(layer)]
+                steps.append((name + ("weight",), name + ("bias",)))
+            else:
+                steps.append(layer)
+        return cls(steps, layers[0].in_features)
+
+    def __call__(self, params: TensorDictBase, x: Tensor, copies: bool) -> Tensor:
+        """``x [*B, in]`` (or ``[C, *B, in]`` with ``copies``, params ``[C, ...]``)."""
+        # Features-first layout h = W·x + b ([C, out, N]): the weight gradient
+        # grad·xᵀ then comes out in the parameter's own [out, in] layout (no copy
+        # when it is accumulated), and each layer is one (b)addmm / baddbmm.
+        shape = x.shape[:-1]
+        x = (x.reshape(x.shape[0], -1, x.shape[-1]) if copies else x.reshape(-1, x.shape[-1]))
+        x = x.transpose(-1, -2)
+        for step in self.steps:
+            if isinstance(step, tuple):
+                w, b = params.get(step[0]), params.get(step[1])
+                x = (torch.baddbmm(b.unsqueeze(-1), w, x) if copies
+                     else torch.addmm(b.unsqueeze(-1), w, x))
+            else:
+                x = step(x)
+        return x.transpose(-1, -2).reshape(*shape, x.shape[-2])
+
+
+class ActorPlan:
+    """A deterministic actor as MLP / tanh-onto-bounds steps from one key."""
+
+    def __init__(self, in_key: NestedKey, steps: list) -> None:
+        self.in_key, self.steps = in_key, steps
+
+    @classmethod
+    def of(cls, actor: TensorDictModuleBase, action_key: NestedKey) -> "ActorPlan | None":
+        modules = list(actor.module) if isinstance(actor, TensorDictSequential) else [actor]
+        names = _names(actor)
+        if len(actor.in_keys) != 1:
+            return None
+        key, steps = actor.in_keys[0], []
+        for m in modules:
+            if list(m.in_keys) != [key] or len(m.out_keys) != 1:
+                return None
+            if isinstance(m, TanhModule):
+                out = m.out_keys[0]
+                name = out if isinstance(out, str) else "_".join(out)
+                steps.append(("tanh", getattr(m, f"{name}_low"), getattr(m, f"{name}_high"),
+                              bool(m.non_trivial), m.clamp))
+            else:
+                plan = MLPPlan.of(m, names)
+                if plan is None:
+                    return None
+                steps.append(plan)
+            key = m.out_keys[0]
+        return cls(actor.in_keys[0], steps) if key == action_key else None
+
+    def __call__(self, params: TensorDictBase, obs: Tensor) -> Tensor:
+        x = obs
+        for step in self.steps:
+            if isinstance(step, MLPPlan):
+                x = step(params, x, copies=False)
+                continue
+            _, low, high, non_trivial, clamp = step
+            x = x.tanh()
+            if clamp:
+                eps = torch.finfo(x.dtype).resolution
+                x = x.clamp(-1 + eps, 1 - eps)
+            if non_trivial:
+                x = low + (high - low) * (x + 1) / 2
+        return x
+
+
+class FusedTD3:
+    """Mixin over :class:`~torchrl.objectives.TD3Loss`: ``value_loss`` and
+    ``actor_loss`` as batched tensor code (module docstring); ``fused=False`` or an
+    unsupported network runs the base code. Subclasses with a potential override
+    :meth:`_potential_at` (Φ is 0 here)."""
+
+    fused: bool = True
+
+    # -- plan -----------------------------------------------------------------
+    def _critic_module(self) -> tuple[TensorDictModuleBase, tuple]:
+        return self.qvalue_network, ()
+
+    def fused_plan(self) -> tuple[ActorPlan, MLPPlan, tuple] | None:
+        """``(actor plan, critic plan, critic param prefix)``, or ``None`` when the
+        base TD3Loss code runs (``fused=False`` or networks it does not cover)."""
+        if not self.fused:
+            return None
+        cache = self.__dict__.get("_fused_plan_cache")
+        key = (self.tensor_keys.action, self.tensor_keys.state_action_value)
+        if cache is None or cache[0] != key:
+            cache = (key, self._build_plan())
+            self.__dict__["_fused_plan_cache"] = cache
+        return cache[1]
+
+    def _build_plan(self):
+        critic, prefix = self._critic_module()
+        action = self.tensor_keys.action
+        if len(critic.out_keys) != 1 or not isinstance(self.actor_network, TensorDictModuleBase):
+            return None
+        actor = ActorPlan.of(self.actor_network, action)
+        plan = MLPPlan.of(critic, _names(critic))
+        if actor is None or plan is None or not self._probe(actor, plan, critic, prefix):
+            return None
+        return actor, plan, prefix
+
+    @torch.no_grad()
+    def _probe(self, actor: ActorPlan, plan: MLPPlan, critic, prefix) -> bool:
+        g = torch.Generator().manual_seed(0)
+        ref = next(iter(self.actor_network_params.values(True, True)))
+        try:
+            first = actor.steps[0]
+            obs = torch.randn(5, first.in_features, generator=g).to(ref)
+            with self.actor_network_params.to_module(self.actor_network):
+                theirs = self.actor_network(_td({actor.in_key: obs}, [5])).get(
+                    self.tensor_keys.action)
+            if not torch.allclose(actor(self.actor_network_params, obs), theirs, atol=1e-5, rtol=1e-4):
+                return False
+            n = len(critic.in_keys)
+            sizes = [plan.in_features - n + 1] + [1] * (n - 1)
+            if sizes[0] < 1:
+                return False
+            xs = [torch.randn(5, s, generator=g).to(ref) for s in sizes]
+            params = self.qvalue_network_params.get(prefix) if prefix else self.qvalue_network_params
+            params0 = params[0]
+            with params0.to_module(critic):
+                theirs = critic(_td(dict(zip(critic.in_keys, xs)), [5])).get(critic.out_keys[0])
+            mine = plan(params0, torch.cat(xs, -1), copies=False)
+            return mine.shape == theirs.shape and bool(torch.allclose(mine, theirs, atol=1e-5, rtol=1e-4))
+        except Exception:  # any structure the plan misreads: the base code runs
+            return False
+
+    # -- Φ (none here) ----------------------------------------------------------
+    def _potential_at(self, inputs: dict, batch: torch.Size, cached: Tensor | None) -> Tensor | None:
+        """``k_t·Φ`` of the pairs ``inputs`` (``{critic/potential key: tensor}``),
+        ``[*batch, 1]``, or ``None`` for no potential."""
+        return None
+
+    def _critic_inputs(self, plan: MLPPlan, td: TensorDictBase, action: Tensor | None,
+                       prefix: NestedKey | None = None) -> tuple[Tensor, dict]:
+        critic, _ = self._critic_module()
+        action_key = self.tensor_keys.action
+        inputs = {}
+        for key in self._input_keys():
+            if key == action_key and action is not None:
+                inputs[key] = action
+            else:
+                inputs[key] = td.get(key if prefix is None else _join(prefix, key))
+        return torch.cat([inputs[k] for k in critic.in_keys], -1), inputs
+
+    def _input_keys(self) -> list:
+        critic, _ = self._critic_module()
+        return list(critic.in_keys)
+
+    # -- losses -------------------------------------------------------------------
+    def value_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict]:
+        plan = self.fused_plan()
+        if plan is None or self._maybe_get_priority_weight(tensordict) is not None:
+            return TD3Loss.value_loss(self, tensordict)
+        actor, critic, prefix = plan
+        keys = self.tensor_keys
+        tensordict = tensordict.clone(False)
+        act = tensordict.get(keys.action)
+        noise = (torch.randn_like(act) * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
+        target_q = self._params(self.target_qvalue_network_params, prefix)
+        with torch.no_grad():
+            next_obs = tensordict.get(_join("next", actor.in_key))
+            next_action = (actor(self.target_actor_network_params, next_obs) + noise).clamp(
+                self.min_action, self.max_action)
+            x, inputs = self._critic_inputs(critic, tensordict, next_action, prefix="next")
+            batch = tensordict.batch_size
+            q_next = critic(target_q, x.expand(self.num_qvalue_nets, *x.shape), copies=True)
+            phi = self._potential_at(inputs, batch, None)
+            if phi is not None:
+                q_next = q_next + phi
+            next_value = q_next.squeeze(-1).min(0)[0]
+        tensordict.set(("next", keys.state_action_value), next_value.unsqueeze(-1))
+        x, inputs = self._critic_inputs(critic, tensordict, None)
+        params = self._params(self.qvalue_network_params, prefix)
+        current = critic(params, x.expand(self.num_qvalue_nets, *x.shape), copies=True)
+        phi = self._potential_at(inputs, tensordict.batch_size, self._cached_phi(tensordict))
+        if phi is not None:
+            current = current + phi
+        current = current.squeeze(-1)
+        target = self.value_estimator.value_estimate(tensordict).squeeze(-1)
+        loss = distance_loss(current, target.expand_as(current),
+                             loss_function=self.loss_function).sum(0)
+        metadata = {"td_error": (current - target).pow(2), "next_state_value": next_value.detach(),
+                    "pred_value": current.detach(), "target_value": target.detach()}
+        return self._reduce_loss(loss, tensordict=tensordict, weights=None), metadata
+
+    def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict]:
+        plan = self.fused_plan()
+        if plan is None or self._maybe_get_priority_weight(tensordict) is not None:
+            return TD3Loss.actor_loss(self, tensordict)
+        actor, critic, prefix = plan
+        action = actor(self.actor_network_params, tensordict.get(actor.in_key))
+        x, inputs = self._critic_inputs(critic, tensordict, action)
+        params = self._params(self._cached_detach_qvalue_network_params, prefix)
+        q = critic(params[0], x, copies=False)
+        phi = self._potential_at(inputs, tensordict.batch_size, None)
+        if phi is not None:
+            q = q + phi
+        with torch.no_grad():  # the other copies: metadata only, as TorchRL reports it
+            rest = critic(params[1:], x.detach().expand(self.num_qvalue_nets - 1, *x.shape),
+                          copies=True)
+            if phi is not None:
+                rest = rest + phi.detach()
+        q = q.squeeze(-1)
+        value = torch.cat([q.detach().unsqueeze(0), rest.squeeze(-1)], 0)
+        loss = self._reduce_loss(-q, tensordict=tensordict, weights=None)
+        return loss, {"state_action_value_actor": value}
+
+    # -- helpers -------------------------------------------------------------------
+    @staticmethod
+    def _params(params: TensorDictBase, prefix: tuple) -> TensorDictBase:
+        return params.get(prefix) if prefix else params
+
+    def _cached_phi(self, tensordict: TensorDictBase) -> Tensor | None:
+        return None
+
+
+def _join(root: NestedKey, key: NestedKey) -> tuple:
+    root = (root,) if isinstance(root, str) else tuple(root)
+    return root + ((key,) if isinstance(key, str) else tuple(key))
+
+
+def _td(values: dict, batch: list) -> TensorDictBase:
+    td = TensorDict(batch_size=batch)
+    for key, value in values.items():
+        td.set(key, value)
+    return td
+
+
+def fused_option(value: Any, base_loss_cls: type) -> bool:
+    """Resolve the ``fused`` argument: ``None`` (auto) is on for TD3."""
+    if value is None:
+        return issubclass(base_loss_cls, TD3Loss)
+    if value and not issubclass(base_loss_cls, TD3Loss):
+        raise ValueError(f"fused=True is implemented for TD3Loss only, not {base_loss_cls.__name__}; "
+                         "pass fused=None or False")
+    return bool(value)
+
+
+class FusedTD3Loss(FusedTD3, TD3Loss):
+    """TorchRL's :class:`~torchrl.objectives.TD3Loss` (no potential) with the fused
+    update of :class:`FusedTD3`: same constructor (``fused=False`` runs TorchRL's
+    own code), same losses, metadata, parameters, targets and ``forward``.
+
+    Examples:
+        >>> loss = FusedTD3Loss(actor_network=actor, qvalue_network=critic,
+        ...                     action_spec=spec, loss_function="l2")
+        >>> loss.make_value_estimator(gamma=0.95)
+        >>> loss_q, _ = loss.value_loss(batch)
+    """
+
+    def __new__(cls, *args: Any, **kwargs: Any):
+        for klass in cls.__mro__[1:]:  # see PotentialShapingLoss.__new__
+            if any(isinstance(klass.__dict__.get(k), (list, tuple)) for k in ("in_keys", "out_keys")):
+                TensorDictModuleBase.__new__(klass)
+        return super().__new__(cls)
+
+    def __init__(self, *, fused: bool = True, **kwargs: Any) -> None:
+        object.__setattr__(self, "fused", bool(fused))
+        TD3Loss.__init__(self, **kwargs)
+
+
+del FusedTD3Loss.forward  # the metaclass's re-wrap; TD3Loss.forward (with @dispatch) stays

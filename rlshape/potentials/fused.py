@@ -1,0 +1,220 @@
+"""Fused evaluation of frozen potentials: K members as one batched computation.
+
+During RL the potential is frozen and evaluated at every update, at (s', a') for
+the critic target and with its input gradient at (s, π(s)) for the actor (eq 4.5,
+4.7). Evaluated member by member through zuko's lazy distribution objects, an
+ensemble of K MAFs costs K × (number of transforms) × (number of layers) small
+matmuls plus the Python overhead of building a flow per call. :class:`FusedPotential`
+evaluates the same function with the members' weights stacked ``[K, out, in]``
+(masks applied once), one ``baddbmm`` per layer for all members:
+
+* flow (eq 4.1): per MAF transform, the MADE gives (shift, a); the monotonic
+  affine map is ``z ← z·exp(ℓ) + shift`` with ``ℓ = a / (1 + |a / log(slope)|)``
+  (zuko's ``MonotonicAffineTransform``), ``log p = log N(z; 0, I) + Σ ℓ``, and
+  ``raw = logaddexp(log p, log b)``;
+* GAN (eq 4.2): ``raw = D_ψ(x) − b``.
+
+It is built only for members of the exact classes :class:`FlowPotential` /
+:class:`GANPotential` with one configuration and frozen parameters, and only
+after a probe shows it matches the members' own evaluation (else ``build``
+returns ``None`` and the members are evaluated one by one, as before). The
+stacked copies are rebuilt whenever a member's parameters or buffers change
+(``load_state_dict``, re-fitting), detected through tensor version counters.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch
+from torch import nn, Tensor
+
+from .base import _check_sizes
+
+__all__ = ["FusedPotential", "fused_raw"]
+
+_ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU)
+
+
+def _stack_mlp(mlps: Sequence[nn.Sequential]) -> list | None:
+    """``[(W [K,out,in], b [K,1,out]) or activation module, ...]`` or None."""
+    layers: list = []
+    for i, layer in enumerate(mlps[0]):
+        if isinstance(layer, nn.Linear):
+            ws = []
+            for m in mlps:
+                w = m[i].weight.detach()
+                mask = getattr(m[i], "mask", None)
+                ws.append(w * mask if mask is not None else w)
+            if mlps[0][i].bias is None:
+                return None
+            b = torch.stack([m[i].bias.detach() for m in mlps]).unsqueeze(1)
+            layers.append((torch.stack(ws).transpose(1, 2).contiguous(), b))
+        elif isinstance(layer, _ACTIVATIONS):
+            layers.append(layer)
+        else:
+            return None
+    return layers
+
+
+def _run_mlp(layers: list, x: Tensor) -> Tensor:
+    for layer in layers:
+        if isinstance(layer, tuple):
+            w, b = layer
+            x = torch.baddbmm(b, x, w)
+        else:
+            x = layer(x)
+    return x
+
+
+class FusedPotential:
+    """The unscaled potentials of K frozen members, ``[K, N, 1]``, in one pass.
+
+    Use :meth:`build`; call with ``observation [N, obs_dim]`` and ``action
+    [N, act_dim]`` (already in the members' dtype and device).
+    """
+
+    def __init__(self, members: Sequence[nn.Module], kind: str) -> None:
+        self.members = list(members)
+        self.kind = kind
+        self._key: tuple | None = None
+        self._refresh()
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def build(cls, members: Sequence[nn.Module]) -> "FusedPotential | None":
+        """A fused evaluator of ``members``, or ``None`` where it does not apply."""
+        from .ensemble import _same_config
+        from .flow import FlowPotential
+        from .gan import GANPotential
+
+        members = list(members)
+        if not members or not _same_config(members):
+            return None
+        kind = {FlowPotential: "flow", GANPotential: "gan"}.get(type(members[0]))
+        if kind is None or any(p.requires_grad for m in members for p in m.parameters()):
+            return None
+        if kind == "flow" and not all(_plain_maf(m.flow) for m in members):
+            return None
+        try:
+            fused = cls(members, kind)
+        except (TypeError, ValueError, AttributeError, RuntimeError):
+            return None
+        return fused if fused._probe() else None
+
+    def _tensors(self) -> list[Tensor]:
+        return [t for m in self.members for t in (*m.parameters(), *m.buffers())]
+
+    def _version(self) -> tuple:
+        return tuple((id(t), t._version) for t in self._tensors())
+
+    @torch.no_grad()
+    def _refresh(self) -> None:
+        ms = self.members
+        n = [m.normalizer for m in ms]
+        self.clip = n[0].clip
+        self.obs_loc = torch.stack([x.obs_loc for x in n]).unsqueeze(1)
+        self.obs_scale = torch.stack([x.obs_scale for x in n]).unsqueeze(1)
+        self.act_loc = torch.stack([x.act_loc for x in n]).unsqueeze(1)
+        self.act_scale = torch.stack([x.act_scale for x in n]).unsqueeze(1)
+        if self.kind == "flow":
+            self.transforms = []
+            for i, t in enumerate(ms[0].flow.transform.transforms):
+                layers = _stack_mlp([m.flow.transform.transforms[i].hyper for m in ms])
+                if layers is None:
+                    raise TypeError("MADE layer not fusable")
+                self.transforms.append(layers)
+            self.log_slope = math.log(1e-3)  # zuko's MonotonicAffineTransform default
+            self.log_offset = torch.stack([m.log_offset for m in ms]).view(-1, 1)
+        else:
+            self.critic = _stack_mlp([m.critic for m in ms])
+            if self.critic is None:
+                raise TypeError("critic layer not fusable")
+            self.offset = torch.stack([m.offset for m in ms]).view(-1, 1, 1)
+        self._key = self._version()
+
+    def _probe(self) -> bool:
+        m0 = self.members[0]
+        g = torch.Generator().manual_seed(0)
+        ref = m0.normalizer.obs_loc
+        obs = (torch.randn(7, m0.observation_dim, generator=g) * 2).to(ref)
+        act = (torch.randn(7, m0.action_dim, generator=g) * 2).to(ref)
+        with torch.no_grad():
+            mine = self(obs, act)
+            theirs = torch.stack([m._raw(m.normalizer(obs, act)) for m in self.members])
+        return bool(torch.allclose(mine, theirs, rtol=1e-4, atol=1e-4 * (1 + theirs.abs().max())))
+
+    # ---------------------------------------------------------------- evaluation
+    def __call__(self, observation: Tensor, action: Tensor) -> Tensor:
+        if self._version() != self._key:
+            self._refresh()
+        obs = ((observation - self.obs_loc) / self.obs_scale).clamp(-self.clip, self.clip)
+        act = ((action - self.act_loc) / self.act_scale).clamp(-self.clip, self.clip)
+        x = torch.cat([obs, act], -1)  # [K, N, D]
+        if self.kind == "gan":
+            return _run_mlp(self.critic, x) - self.offset
+        z, ladj = x, 0.0
+        for layers in self.transforms:
+            phi = _run_mlp(layers, z).unflatten(-1, (-1, 2))
+            shift, a = phi[..., 0], phi[..., 1]
+            log_scale = a / (1 + (a / self.log_slope).abs())
+            z = z * log_scale.exp() + shift
+            ladj = ladj + log_scale.sum(-1)
+        d = z.shape[-1]
+        log_p = -0.5 * z.square().sum(-1) - 0.5 * d * math.log(2 * math.pi) + ladj
+        return torch.logaddexp(log_p, self.log_offset).unsqueeze(-1)
+
+
+def _plain_maf(flow: nn.Module) -> bool:
+    """A zuko MAF without context: affine MADE transforms over a standard normal."""
+    try:
+        from zuko.flows.autoregressive import MaskedAutoregressiveTransform
+        from zuko.transforms import MonotonicAffineTransform
+    except ImportError:  # pragma: no cover
+        return False
+    transforms = getattr(getattr(flow, "transform", None), "transforms", None)
+    if not transforms:
+        return False
+    for t in transforms:
+        if not isinstance(t, MaskedAutoregressiveTransform) or t.univariate is not MonotonicAffineTransform:
+            return False
+        if tuple(tuple(x) for x in t.shapes) != ((), ()) or (
+            t.hyper.in_features * 2 != t.hyper.out_features
+        ):  # a context or another univariate parameterisation
+            return False
+    base = list(flow.base.buffers())
+    return len(base) == 2 and bool((base[0] == 0).all()) and bool((base[1] == 1).all())
+
+
+def fused_raw(owner: nn.Module, members: Sequence[nn.Module], observation: Tensor,
+              action: Tensor) -> Tensor | None:
+    """The members' unscaled potentials ``[K, *batch, 1]`` through a cached
+    :class:`FusedPotential`, or ``None`` (unfitted, trainable, or not fusable
+    members: the caller evaluates them one by one). The evaluator is cached on
+    ``owner``; a failed build is remembered until the members' tensors change."""
+    if not all(getattr(m, "is_fitted", False) for m in members) or any(
+        p.requires_grad for m in members for p in m.parameters()
+    ):
+        return None
+    cache = owner.__dict__.get("_fused_cache")
+    if cache is None or cache[0] is not None and cache[0].members != list(members):
+        cache = None
+    if cache is not None and cache[0] is None and cache[1] != _versions(members):
+        cache = None
+    if cache is None:
+        cache = (FusedPotential.build(members), _versions(members))
+        owner.__dict__["_fused_cache"] = cache
+    fused = cache[0]
+    if fused is None:
+        return None
+    m0 = members[0]
+    _check_sizes(observation, action, m0.observation_dim, m0.action_dim)
+    batch = torch.broadcast_shapes(observation.shape[:-1], action.shape[:-1])
+    ref = m0.normalizer.obs_loc
+    obs = observation.to(ref).expand(*batch, m0.observation_dim).reshape(-1, m0.observation_dim)
+    act = action.to(ref).expand(*batch, m0.action_dim).reshape(-1, m0.action_dim)
+    return fused(obs, act).reshape(len(members), *batch, 1)
+
+
+def _versions(members: Sequence[nn.Module]) -> tuple:
+    return tuple((id(t), t._version) for m in members for t in (*m.parameters(), *m.buffers()))
