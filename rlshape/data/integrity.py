@@ -86,6 +86,52 @@ def _checked_rel(rel: str, root: Path) -> str:
     return rel
 
 
+def copy_verified(
+    root: str | Path,
+    recorded: Mapping[str, Mapping[str, Any]] | None,
+    dest: str | Path,
+    *,
+    exclude: Collection[str] = (),
+    label: str = "dataset",
+) -> dict[str, int]:
+    """Copy the recorded files of ``root`` into ``dest``, verifying each one.
+
+    Every file is opened read-only and hashed while it is copied, so ``root`` is
+    never written to and the copy holds exactly the bytes that were checked.
+    ``recorded`` is the output of :func:`record_files` (``None``: every file under
+    ``root`` but ``exclude`` is copied unverified). Returns ``{relative path: size}``.
+
+    Raises:
+        ValueError: naming the file, when it is missing or its size or SHA-256
+            differs from the record.
+    """
+    root, dest = Path(root), Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    names = _files(root, exclude) if recorded is None else sorted(recorded)
+    sizes = {}
+    for rel in names:
+        src = root / _checked_rel(rel, root)
+        if not src.is_file():
+            raise ValueError(f"{label} file {src} is missing")
+        size, sha = _copy_hashing(src, dest / rel)
+        sizes[rel] = size
+        if recorded is None:
+            continue
+        try:
+            want_size, want_sha = int(recorded[rel]["size"]), str(recorded[rel]["sha256"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"{label} {root}: malformed record for {rel!r}: "
+                             f"{recorded[rel]!r}") from err
+        if size != want_size:
+            what = "truncated" if size < want_size else "longer than saved"
+            raise ValueError(f"{label} file {src} is {what}: {size} bytes, "
+                             f"{want_size} recorded at save time")
+        if sha != want_sha:
+            raise ValueError(f"{label} file {src} is corrupted: its SHA-256 {sha[:16]}… "
+                             f"differs from the {want_sha[:16]}… recorded at save time")
+    return sizes
+
+
 def load_memmap_verified(
     root: str | Path,
     recorded: Mapping[str, Mapping[str, Any]] | None,
@@ -122,29 +168,7 @@ def load_memmap_verified(
                       UserWarning, stacklevel=3)
     with tempfile.TemporaryDirectory(prefix="rlshape-verified-", ignore_cleanup_errors=True) as tmp:
         copy = Path(tmp) / "data"
-        copy.mkdir()
-        names = _files(root, exclude) if recorded is None else sorted(recorded)
-        sizes = {}
-        for rel in names:
-            src = root / _checked_rel(rel, root)
-            if not src.is_file():
-                raise ValueError(f"{label} file {src} is missing")
-            size, sha = _copy_hashing(src, copy / rel)
-            sizes[rel] = size
-            if recorded is None:
-                continue
-            try:
-                want_size, want_sha = int(recorded[rel]["size"]), str(recorded[rel]["sha256"])
-            except (KeyError, TypeError, ValueError) as err:
-                raise ValueError(f"{label} {root}: malformed record for {rel!r}: "
-                                 f"{recorded[rel]!r}") from err
-            if size != want_size:
-                what = "truncated" if size < want_size else "longer than saved"
-                raise ValueError(f"{label} file {src} is {what}: {size} bytes, "
-                                 f"{want_size} recorded at save time")
-            if sha != want_sha:
-                raise ValueError(f"{label} file {src} is corrupted: its SHA-256 {sha[:16]}… "
-                                 f"differs from the {want_sha[:16]}… recorded at save time")
+        sizes = copy_verified(root, recorded, copy, exclude=exclude, label=label)
         try:
             loaded = TensorDict.load_memmap(copy).to_tensordict()
         except (OSError, RuntimeError, KeyError, ValueError) as err:  # e.g. a bad meta.json
