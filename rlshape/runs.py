@@ -94,12 +94,26 @@ class RunRecorder:
         """Append one evaluation row (must contain ``step``) to ``metrics.csv``."""
         self.rows.append(dict(row))
         self.log_scalars({k: v for k, v in row.items() if k != "step"}, int(row["step"]))
+        self._write_metrics()
+
+    def restore_rows(self, rows: Iterable[dict[str, float]]) -> None:
+        """Replace the evaluation rows by ``rows`` (a resumed run's rows up to its
+        checkpoint) and rewrite ``metrics.csv`` with exactly those."""
+        self.rows = [dict(r) for r in rows]
+        if self.rows:
+            self._write_metrics()
+        else:
+            (self.run_dir / "metrics.csv").unlink(missing_ok=True)
+
+    def _write_metrics(self) -> None:
         path = self.run_dir / "metrics.csv"
         fields = list(dict.fromkeys(k for r in self.rows for k in r))  # columns may appear later
-        with open(path, "w", newline="") as fh:
+        tmp = path.with_name("metrics.csv.tmp")
+        with open(tmp, "w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=fields, restval="")
             writer.writeheader()
             writer.writerows(self.rows)
+        os.replace(tmp, path)
 
     def finish(self, summary: dict[str, Any], title: str = "") -> dict[str, Any]:
         """Write ``summary.json`` (``summary``, the last evaluation as
@@ -137,7 +151,7 @@ def finished_summary(run_dir: str | Path) -> dict[str, Any] | None:
 
 def clear_partial_run(run_dir: str | Path) -> None:
     """Remove what an interrupted run left in ``run_dir`` (``metrics.csv``, its
-    logs, the curve and the actor), so a restarted run starts clean. A finished
+    logs, the curve, the actor and its checkpoints), so a restarted run starts clean. A finished
     run (one with ``summary.json``) is never touched."""
     run_dir = Path(run_dir)
     if (run_dir / "summary.json").exists():
@@ -145,6 +159,31 @@ def clear_partial_run(run_dir: str | Path) -> None:
     for name in ("metrics.csv", "learning_curve.png", "actor.pt", "summary.json.tmp"):
         (run_dir / name).unlink(missing_ok=True)
     shutil.rmtree(run_dir / "logs", ignore_errors=True)
+    shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+
+
+def seed_everything(seed: int, *, deterministic: bool = False) -> None:
+    """Seed torch, numpy and ``random`` from ``seed``.
+
+    On CPU, a run is then reproducible (identical ``metrics.csv`` apart from the
+    ``wall_time_s`` column) for the same config, seed, thread count
+    (``OMP_NUM_THREADS`` / ``torch.set_num_threads``), hardware and library
+    versions: float reductions are summed in an order that depends on those.
+    ``deterministic=True`` also makes torch refuse kernels without a
+    deterministic implementation (``torch.use_deterministic_algorithms``) and
+    sets ``CUBLAS_WORKSPACE_CONFIG``, which CUDA runs need to be reproducible;
+    it can raise on an op that has no deterministic version.
+    """
+    import random
+
+    import numpy as np
+
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
+    if deterministic:
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+        torch.use_deterministic_algorithms(True)
 
 
 @dataclass
@@ -189,7 +228,8 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     (the valid names are listed); ``1 <= nstep <= env.horizon``; the demo batch
     of the actor update (used with a potential or ``td3.bc_lambda``) is not above
     ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in ``[0, 1)``;
-    ``td3.target_update`` is ``epoch`` or ``step``; ``bc.only`` has BC epochs. The env
+    ``td3.target_update`` is ``epoch`` or ``step``; ``bc.only`` has BC epochs;
+    ``checkpoint.every`` is a positive number of env steps or null. The env
     and method *config groups* are checked by Hydra itself, which lists the
     available options. Raises ``ValueError`` listing every problem found.
     """
@@ -222,6 +262,10 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     bc = cfg.get("bc")
     if bc is not None and bc.get("only") and bc.epochs <= 0:
         problems.append("bc.only=true needs bc.epochs > 0 (it evaluates the BC-trained actor)")
+    every = (cfg.get("checkpoint") or {}).get("every")
+    if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every <= 0):
+        problems.append(f"checkpoint.every={every!r} must be a positive number of env steps "
+                        "(or null: checkpoints on SIGINT/SIGTERM only)")
     if problems:
         raise ValueError("inconsistent config:\n  " + "\n  ".join(problems))
 
@@ -302,6 +346,6 @@ def plot_learning_curve(rows: list[dict[str, float]], path: str | Path, title: s
     plt.close(fig)
 
 
-__all__ = ["RunRecorder", "Task", "clear_partial_run", "finished_summary", "make_task", "plot_learning_curve", "select_device",
+__all__ = ["RunRecorder", "Task", "clear_partial_run", "seed_everything", "finished_summary", "make_task", "plot_learning_curve", "select_device",
            "fit_potential_from_config", "schedule_from_config", "validate_config",
            "POTENTIAL_KINDS"]
