@@ -1,16 +1,32 @@
-"""Updates/s of TD3 + shaping against the same TD3 loop without shaping (issue item 7).
+"""Updates/s of TD3 and SAC with and without shaping, against stock TorchRL (issue 10).
 
-One process, one batch of fake Reach-2D-sized transitions, the recipe's networks
-(3x256 actor/critic, batch 256 + 128 demo states for the actor, policy delay 2),
-and an NF ensemble potential (K=2, 4 MAF transforms of [256, 256]). Variants:
+In one process, on the same fixed random batches (batch 256; with a potential the
+actor also sees 128 demo states, §4.4.2), for each observation size (PickAndPlace
+obs 25 / act 4 and peg obs 6 / act 4) and the recipes' networks (3×256 actor and
+twin critics, policy delay 2, soft update after each actor update):
 
-* ``td3``: stock TorchRL TD3Loss;
-* ``shaping_naive``: Φ evaluated inside every critic copy and at (s, a) each update;
-* ``shaping``: Φ(s, a) cached at insertion and Φ evaluated once for all copies
-  (the library's default).
+* TD3: ``torchrl_td3`` (stock ``TD3Loss`` as ``sota-implementations/td3`` writes
+  the update: the reference), ``plain_td3`` (hand-written PyTorch), ``rlshape_td3``
+  (``FusedTD3Loss``, no potential), ``rlshape_nf1`` / ``rlshape_nf2``
+  (``PotentialShapingLoss`` + ``FlowPotential``, K=1 / K=2 members of 4 MAF
+  transforms [256, 256]), ``rlshape_gan2`` (``GANPotential``, K=2); Φ(s,a) cached
+  at insertion as the recipes do. Ablations: ``ablation_td3_unfused``
+  (``fused=False``: TorchRL's code with make_adam) and ``ablation_td3_stock_adam``
+  (fused loss, default Adam);
+* SAC: the same list with ``SACLoss`` (``sota-implementations/sac`` update for the
+  reference).
 
-Run:  python benchmarks/update_throughput.py [--obs-dim 6 --act-dim 4 --seconds 20]
-Writes benchmarks/results/update_throughput/results.json and .png.
+Also measured, interleaved with the variants so the machine's load hits all alike:
+the fp32 GEMM rate (``[384, 256] @ [256, 256]``, the update's dominant shape) and,
+per variant, the matmul FLOPs of one update counted by
+``torch.utils.flop_counter.FlopCounterMode`` (every forward and backward matmul;
+elementwise work is not counted), hence the achieved FLOP rate as a fraction of
+the GEMM rate. An "update" is one critic step (TD3: plus half an actor step; SAC:
+critic, actor and temperature steps).
+
+Run (the committed results; one thread, like the recipes on a shared machine):
+    OMP_NUM_THREADS=1 python benchmarks/update_throughput.py
+Writes benchmarks/results/update_throughput/{results.json, results.md, updates_per_s.png}.
 """
 from __future__ import annotations
 
@@ -19,116 +35,213 @@ import json
 import platform
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
-from torchrl.data import Bounded
-from torchrl.objectives import SoftUpdate, TD3Loss
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils.flop_counter import flop_registry
 
-from rlshape.data import actor_states, add_potential
-from rlshape.models import make_critic, make_potential, make_td3_actor
-from rlshape.objectives import PotentialShapingLoss
+sys.path.insert(0, str(Path(__file__).parent))
+from _update_variants import (  # noqa: E402
+    PlainSAC, PlainTD3, RlshapeSAC, RlshapeTD3, TorchRLSAC, TorchRLTD3, fake_batch,
+)
+from rlshape.data import add_potential  # noqa: E402
+from rlshape.models import make_potential  # noqa: E402
 
 OUT = Path(__file__).parent / "results" / "update_throughput"
+SIZES = [(25, 4), (6, 4)]
+GEMM_SHAPE = (384, 256, 256)
 
 
-def fake_batch(n: int, obs_dim: int, act_dim: int) -> TensorDict:
-    g = torch.Generator().manual_seed(0)
-    done = torch.rand(n, 1, generator=g) < 0.05
-    return TensorDict({
-        "observation": torch.randn(n, obs_dim, generator=g),
-        "action": torch.rand(n, act_dim, generator=g) * 2 - 1,
-        "next": {"observation": torch.randn(n, obs_dim, generator=g),
-                 "reward": -torch.ones(n, 1), "done": done, "terminated": done.clone(),
-                 "truncated": torch.zeros_like(done)},
-    }, [n])
+def gemm_rate(seconds: float = 0.5) -> float:
+    """Measured fp32 GEMM FLOP/s for the update's dominant shape."""
+    m, k, n = GEMM_SHAPE
+    a, b, out = torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)
+    for _ in range(5):
+        torch.mm(a, b, out=out)
+    count, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        for _ in range(20):
+            torch.mm(a, b, out=out)
+        count += 20
+    return 2 * m * k * n * count / elapsed
 
 
-def build(kind: str, potential, obs_dim: int, act_dim: int):
-    torch.manual_seed(0)
-    spec = Bounded(-1.0, 1.0, (act_dim,))
-    kwargs = dict(actor_network=make_td3_actor(obs_dim, spec), qvalue_network=make_critic(obs_dim, act_dim),
-                  action_spec=spec, loss_function="l2")
-    if kind == "td3":
-        loss = TD3Loss(**kwargs)
-    else:
-        loss = PotentialShapingLoss(TD3Loss, potential=potential, **kwargs)
-        if kind == "shaping_naive":  # undo the once-for-all-copies wrapper
-            object.__setattr__(loss, "_vmap_qvalue_network00", loss._vmap_qvalue_network00.fn)
-    loss.make_value_estimator(gamma=0.95)
-    return loss
+def potentials(obs_dim: int, act_dim: int) -> dict:
+    demos = fake_batch(512, obs_dim, act_dim, seed=1)
+    out = {}
+    for name, kind, k in (("nf1", "nf", 1), ("nf2", "nf", 2), ("gan2", "gan", 2)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            pot = make_potential(kind, obs_dim, act_dim, ensemble=k)
+            pot.fit(demos, epochs=2, progress=False)  # weights do not matter for speed
+        out[name] = pot
+    return out, demos[:128].select("observation")
 
 
-def measure(loss, batch, demo_states, seconds: float) -> float:
-    optim_c = torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=1e-3)
-    optim_a = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=1e-3)
-    updater = SoftUpdate(loss, tau=0.05)
+def variants(obs_dim: int, act_dim: int, algos: list[str]) -> dict:
+    batch = fake_batch(256, obs_dim, act_dim)
+    pots, demo_states = potentials(obs_dim, act_dim)
+    cached = {k: add_potential(p, batch.clone()) for k, p in pots.items()}
+    out = {}
+    if "td3" in algos:
+        out["torchrl_td3"] = TorchRLTD3(obs_dim, act_dim, batch)
+        out["plain_td3"] = PlainTD3(obs_dim, act_dim, batch)
+        out["rlshape_td3"] = RlshapeTD3(obs_dim, act_dim, batch)
+        for k, p in pots.items():
+            out[f"rlshape_td3_{k}"] = RlshapeTD3(obs_dim, act_dim, cached[k], potential=p,
+                                                 demo_states=demo_states)
+        out["ablation_td3_unfused"] = RlshapeTD3(obs_dim, act_dim, batch, fused=False)
+        out["ablation_td3_stock_adam"] = RlshapeTD3(obs_dim, act_dim, batch, fused_adam=False)
+        out["ablation_td3_nf2_unfused"] = RlshapeTD3(obs_dim, act_dim, cached["nf2"],
+                                                     potential=pots["nf2"],
+                                                     demo_states=demo_states, fused=False)
+    if "sac" in algos:
+        out["torchrl_sac"] = TorchRLSAC(obs_dim, act_dim, batch)
+        out["plain_sac"] = PlainSAC(obs_dim, act_dim, batch)
+        out["rlshape_sac"] = RlshapeSAC(obs_dim, act_dim, batch)
+        for k, p in pots.items():
+            out[f"rlshape_sac_{k}"] = RlshapeSAC(obs_dim, act_dim, cached[k], potential=p,
+                                                 demo_states=demo_states)
+    return out
+
+
+class MatmulFlops(TorchDispatchMode):
+    """Counts the FLOPs of every matmul-like op dispatched (forward and backward),
+    with ``torch.utils.flop_counter``'s formulas (its ``FlopCounterMode`` trips on
+    TensorDict modules, hence this small mode)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.total = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        out = func(*args, **kwargs)
+        packet = getattr(func, "overloadpacket", None)
+        if packet in flop_registry:
+            shapes = torch.utils._pytree.tree_map(
+                lambda x: x.shape if isinstance(x, torch.Tensor) else x, (args, kwargs, out))
+            self.total += flop_registry[packet](*shapes[0], **shapes[1], out_val=shapes[2])
+        return out
+
+
+def flops_per_update(variant, updates: int = 2) -> float:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with MatmulFlops() as counter:
+            for _ in range(updates):
+                variant.step()
+    return counter.total / updates
+
+
+def measure(variant, seconds: float) -> float:
     count, start = 0, time.perf_counter()
     while True:
-        lq, _ = loss.value_loss(batch)
-        optim_c.zero_grad()
-        lq.backward()
-        optim_c.step()
-        count += 1
-        if count % 2 == 0:
-            la, _ = loss.actor_loss(actor_states(batch, demo_states, ["observation"]))
-            optim_a.zero_grad()
-            la.backward()
-            optim_a.step()
-            updater.step()
+        for _ in range(2):
+            variant.step()
+        count += 2
         elapsed = time.perf_counter() - start
-        if elapsed > seconds and count % 2 == 0:
+        if elapsed > seconds:
             return count / elapsed
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--obs-dim", type=int, default=2)
-    parser.add_argument("--act-dim", type=int, default=2)
-    parser.add_argument("--seconds", type=float, default=20.0)
-    parser.add_argument("--rounds", type=int, default=2, help="interleaved rounds per variant")
-    args = parser.parse_args()
-    potential = make_potential("nf", args.obs_dim, args.act_dim, ensemble=2)
-    demos = fake_batch(512, args.obs_dim, args.act_dim)
-    potential.fit(demos, epochs=3, progress=False)  # weights do not matter for speed
-    batch = fake_batch(256, args.obs_dim, args.act_dim)
-    cached = add_potential(potential, batch.clone())
-    demo_states = demos[:128].select("observation")
-    variants = {"td3": batch, "shaping_naive": batch, "shaping": cached}
-    losses = {k: build(k, potential, args.obs_dim, args.act_dim) for k in variants}
-    rates: dict[str, list[float]] = {k: [] for k in variants}
-    for _ in range(args.rounds):  # interleave so machine noise hits all variants alike
-        for k, data in variants.items():
-            rates[k].append(measure(losses[k], data, demo_states, args.seconds / args.rounds))
-    result = {
-        "command": "python benchmarks/" + Path(__file__).name + " " + " ".join(sys.argv[1:]),
-        "machine": {"cpu_threads": torch.get_num_threads(), "platform": platform.platform(),
-                    "torch": torch.__version__},
-        "updates_per_s": {k: sum(v) / len(v) for k, v in rates.items()},
-        "rounds": rates,
-    }
-    ups = result["updates_per_s"]
-    result["ratio_shaping_vs_td3"] = ups["shaping"] / ups["td3"]
-    result["ratio_naive_vs_td3"] = ups["shaping_naive"] / ups["td3"]
-    result["speedup_vs_naive"] = ups["shaping"] / ups["shaping_naive"]
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "results.json").write_text(json.dumps(result, indent=2))
+def run_size(obs_dim: int, act_dim: int, algos: list[str], seconds: float, rounds: int) -> dict:
+    vs = variants(obs_dim, act_dim, algos)
+    for v in vs.values():  # warm-up (lazy init, allocator)
+        for _ in range(4):
+            v.step()
+    flops = {k: flops_per_update(v) for k, v in vs.items()}
+    rates: dict[str, list[float]] = {k: [] for k in vs}
+    gemm: list[float] = []
+    for _ in range(rounds):  # interleaved so load changes hit every variant alike
+        for k, v in vs.items():
+            gemm.append(gemm_rate(0.3))
+            rates[k].append(measure(v, seconds / rounds))
+        gemm.append(gemm_rate(0.3))
+    gemm_mean = sum(gemm) / len(gemm)
+    rows = {}
+    for k, r in rates.items():
+        ups = sum(r) / len(r)
+        algo = "td3" if "td3" in k else "sac"
+        ref = sum(rates[f"torchrl_{algo}"]) / rounds
+        rows[k] = {"updates_per_s": ups, "rounds": r, "ratio_vs_torchrl": ups / ref,
+                   "gflop_per_update": flops[k] / 1e9,
+                   "achieved_gflop_s": ups * flops[k] / 1e9,
+                   "fraction_of_gemm": ups * flops[k] / gemm_mean}
+    return {"obs_dim": obs_dim, "act_dim": act_dim, "gemm_gflop_s": gemm_mean / 1e9,
+            "gemm_gflop_s_samples": [g / 1e9 for g in gemm], "variants": rows}
+
+
+def markdown(result: dict) -> str:
+    lines = [f"# Update throughput\n\nCommand: `{result['command']}`  \n"
+             f"Machine: {result['machine']}\n"]
+    for size in result["sizes"]:
+        lines.append(f"\n## obs {size['obs_dim']} / act {size['act_dim']}: measured fp32 GEMM "
+                     f"{size['gemm_gflop_s']:.1f} GFLOP/s (min {min(size['gemm_gflop_s_samples']):.1f}, "
+                     f"max {max(size['gemm_gflop_s_samples']):.1f})\n")
+        lines.append("| variant | updates/s | × stock TorchRL (same algo) | GFLOP/update | "
+                     "achieved GFLOP/s | % of GEMM rate |")
+        lines.append("|---|---:|---:|---:|---:|---:|")
+        for k, row in size["variants"].items():
+            lines.append(f"| {k} | {row['updates_per_s']:.1f} | {row['ratio_vs_torchrl']:.2f} | "
+                         f"{row['gflop_per_update']:.3f} | {row['achieved_gflop_s']:.1f} | "
+                         f"{100 * row['fraction_of_gemm']:.0f} % |")
+        td3 = size["variants"].get("torchrl_td3")
+        if td3:
+            lines.append(f"\nShaped TD3 vs *unshaped* stock TorchRL TD3: " + ", ".join(
+                f"{k} {row['updates_per_s'] / td3['updates_per_s']:.2f}×"
+                for k, row in size["variants"].items() if k.startswith("rlshape_td3_")))
+    return "\n".join(lines) + "\n"
+
+
+def plot(result: dict, out: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 3))
-    ax.bar(list(ups), list(ups.values()), color=["C0", "C3", "C2"])
-    ax.set_ylabel("critic updates / s")
-    ax.set_title(f"TD3 update throughput (obs {args.obs_dim}, act {args.act_dim}, NF K=2)")
+    sizes = result["sizes"]
+    fig, axes = plt.subplots(1, len(sizes), figsize=(6 * len(sizes), 4), squeeze=False)
+    for ax, size in zip(axes[0], sizes):
+        names = [k for k in size["variants"] if not k.startswith("ablation")]
+        ratios = [size["variants"][k]["ratio_vs_torchrl"] for k in names]
+        colors = ["C7" if k.startswith("torchrl") else "C1" if k.startswith("plain") else "C2"
+                  for k in names]
+        ax.barh(names, ratios, color=colors)
+        ax.axvline(1.0, color="k", lw=0.8)
+        ax.invert_yaxis()
+        ax.set_xlabel("updates/s ÷ stock TorchRL (same algorithm)")
+        ax.set_title(f"obs {size['obs_dim']} / act {size['act_dim']} "
+                     f"(GEMM {size['gemm_gflop_s']:.0f} GFLOP/s)")
     fig.tight_layout()
-    fig.savefig(OUT / "updates_per_s.png", dpi=120)
-    for k, v in ups.items():
-        print(f"{k:>14}: {v:7.1f} updates/s")
-    print(f"shaping / td3 = {result['ratio_shaping_vs_td3']:.2f}; naive / td3 = "
-          f"{result['ratio_naive_vs_td3']:.2f}; speed-up over naive = {result['speedup_vs_naive']:.2f}")
+    fig.savefig(out / "updates_per_s.png", dpi=110)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=6.0, help="timed seconds per variant")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds per variant")
+    parser.add_argument("--algos", default="td3,sac")
+    parser.add_argument("--sizes", default=",".join(f"{o}x{a}" for o, a in SIZES),
+                        help="obs x act pairs, e.g. 25x4,6x4")
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args()
+    sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
+    algos = args.algos.split(",")
+    result = {
+        "command": "OMP_NUM_THREADS=" + str(torch.get_num_threads()) + " python benchmarks/"
+                   + Path(__file__).name + " " + " ".join(sys.argv[1:]),
+        "machine": {"torch_threads": torch.get_num_threads(), "platform": platform.platform(),
+                    "processor": platform.processor(), "torch": torch.__version__},
+        "sizes": [run_size(o, a, algos, args.seconds, args.rounds) for o, a in sizes],
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.json").write_text(json.dumps(result, indent=2))
+    (args.out / "results.md").write_text(markdown(result))
+    plot(result, args.out)
+    print(markdown(result))
 
 
 if __name__ == "__main__":

@@ -104,6 +104,8 @@ class MLPPlan:
                 w, b = params.get(step[0]), params.get(step[1])
                 x = (torch.baddbmm(b.unsqueeze(-1), w, x) if copies
                      else torch.addmm(b.unsqueeze(-1), w, x))
+            elif isinstance(step, nn.ReLU):  # in place: (b)addmm's output is not saved
+                x = torch.relu_(x)
             else:
                 x = step(x)
         return x.transpose(-1, -2).reshape(*shape, x.shape[-2])

@@ -54,6 +54,7 @@ from rlshape.objectives.shaped_critic import (
     potential_name,
 )
 from rlshape.objectives.fused_td3 import FusedTD3, _td, fused_option
+from rlshape.potentials.base import PotentialBase
 from rlshape.schedules import Schedule, make_schedule
 
 
@@ -349,6 +350,12 @@ class ShapedTD3Loss(PotentialShapingLoss, FusedTD3, TD3Loss):
         if cached is not None:
             phi = check_potential_output(qvalue._shared.potential, cached, batch,
                                          f"cached under {self.cache_key!r}: got")
+        elif isinstance(potential := qvalue._shared.potential, PotentialBase) and (
+            type(potential).forward is PotentialBase.forward
+        ):  # rlshape's potentials: Φ(s, a) straight from the tensors, no TensorDict
+            sources = dict(qvalue.potential_sources())
+            phi = check_potential_output(potential, potential.potential(
+                inputs[sources["observation"]], inputs[sources[POTENTIAL_ACTION_KEY]]), batch)
         else:
             phi = qvalue.evaluate_potential(_td(inputs, list(batch)))
         return self._shared.scale * phi

@@ -62,6 +62,8 @@ def _run_mlp(layers: list, x: Tensor) -> Tensor:
         if isinstance(layer, tuple):
             w, b = layer
             x = torch.baddbmm(b, x, w)
+        elif isinstance(layer, nn.ReLU):  # in place: baddbmm's output is not saved
+            x = torch.relu_(x)
         else:
             x = layer(x)
     return x

@@ -1,0 +1,191 @@
+"""The fused TD3 update, the fused potential evaluation and make_adam (issue 10).
+
+The fused code must compute TorchRL's TD3 losses (and the shaped ones) to float
+rounding: outputs, metadata and every parameter gradient, for the cases of
+``test_torchrl_parity.py``; networks it does not cover run TorchRL's code.
+"""
+from __future__ import annotations
+
+import warnings
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.modules import MLP, ValueOperator
+from torchrl.objectives import TD3Loss, ValueEstimators
+
+from rlshape.data import add_potential
+from rlshape.objectives import FusedTD3Loss, PotentialShapingLoss
+from rlshape.optim import make_adam
+from rlshape.potentials import EnsemblePotential, FlowPotential, GANPotential
+from rlshape.potentials.fused import FusedPotential
+
+from helpers import linear_potential
+from test_torchrl_parity import (
+    ACT, CUSTOM, DEFAULT, ESTIMATORS, OBS, SPEC, base_kwargs, build_pair, make_data, make_nets,
+    run,
+)
+
+TOL = dict(rtol=1e-5, atol=1e-6)
+
+
+def assert_close_runs(a, b, td: TensorDict) -> None:
+    out_a, grads_a = run(a, td.clone())
+    out_b, grads_b = run(b, td.clone())
+    assert set(out_a.keys()) == set(out_b.keys())
+    for key in out_a.keys():
+        torch.testing.assert_close(out_b[key], out_a[key], msg=key, **TOL)
+    assert grads_a.keys() == grads_b.keys() and grads_a
+    for key, g in grads_a.items():
+        for name in g:
+            torch.testing.assert_close(grads_b[key][name], g[name], msg=f"d {key}/d {name}", **TOL)
+
+
+@pytest.mark.parametrize("num_q", [2, 3])
+@pytest.mark.parametrize("batch", [(12,), (6, 5)], ids=["1d", "2d"])
+@pytest.mark.parametrize("estimator", ESTIMATORS, ids=lambda e: getattr(e, "name", "default"))
+def test_fused_td3_with_zero_potential_is_the_stock_loss(num_q, batch, estimator):
+    stock, shaped = build_pair("td3", num_q=num_q, estimator=estimator, fused=True)
+    assert shaped.fused_plan() is not None  # the fused code runs, not the fallback
+    assert_close_runs(stock, shaped, make_data(batch))
+
+
+@pytest.mark.parametrize("keys", [DEFAULT, CUSTOM], ids=["default_keys", "custom_keys"])
+@pytest.mark.parametrize("critics", [0, 2])
+def test_fused_td3_keys_and_lists_of_critics(keys, critics):
+    stock, shaped = build_pair("td3", keys=keys, critics=critics, fused=True)
+    assert shaped.fused_plan() is not None
+    assert_close_runs(stock, shaped, make_data((8,), keys=keys))
+
+
+@pytest.mark.parametrize("cached", [False, True])
+def test_fused_matches_unfused_with_a_real_potential(cached):
+    """Φ ≠ 0 (a linear potential): fused and TorchRL-code paths agree."""
+    potential = linear_potential([0.3, -0.2, 0.5, 1.0, -0.7], 0.1)
+    _, unfused = build_pair("td3", potential=potential, fused=False)
+    _, fused = build_pair("td3", potential=potential, fused=True)
+    td = make_data((10,))
+    if cached:
+        td = add_potential(potential, td, "potential")
+    assert_close_runs(unfused, fused, td)
+
+
+def test_fused_evaluates_phi_once_per_call_and_reads_the_cache():
+    from test_torchrl_parity import RecordingPotential
+
+    _, shaped = build_pair("td3", potential=(recorder := RecordingPotential()), fused=True)
+    td = make_data((6, 4))
+    recorder.calls.clear()
+    shaped(td)
+    assert [shape for shape, _ in recorder.calls] == [(6, 4)] * 3  # actor, s', s
+    td["potential"] = torch.zeros(6, 4, 1)
+    recorder.calls.clear()
+    shaped(td)
+    assert len(recorder.calls) == 2
+
+
+def test_fused_td3_loss_without_potential_matches_torchrl():
+    actor, critic = make_nets("td3")
+    stock = TD3Loss(actor_network=actor, qvalue_network=critic, **base_kwargs("td3"))
+    fused = FusedTD3Loss(actor_network=actor, qvalue_network=critic, **base_kwargs("td3"))
+    fused.load_state_dict(stock.state_dict())
+    for loss in (stock, fused):
+        loss.make_value_estimator(ValueEstimators.TD0, gamma=0.9)
+    assert fused.fused_plan() is not None
+    assert FusedTD3Loss(actor_network=actor, qvalue_network=critic, fused=False,
+                        **base_kwargs("td3")).fused_plan() is None
+    assert_close_runs(stock, fused, make_data((9,)))
+
+
+def test_uncovered_critic_falls_back_to_torchrl_code_exactly():
+    """A critic with a LayerNorm is not an MLP plan: TorchRL's code runs (atol=0)."""
+    actor, _ = make_nets("td3")
+    torch.manual_seed(3)
+    critic = ValueOperator(MLP(OBS + ACT, 1, num_cells=[8], norm_class=nn.LayerNorm,
+                               norm_kwargs={"normalized_shape": 8}), ["observation", "action"])
+    stock = TD3Loss(actor_network=actor, qvalue_network=critic, **base_kwargs("td3"))
+    fused = FusedTD3Loss(actor_network=actor, qvalue_network=critic, **base_kwargs("td3"))
+    fused.load_state_dict(stock.state_dict())
+    assert fused.fused_plan() is None
+    for loss in (stock, fused):
+        loss.make_value_estimator(gamma=0.9)
+    td = make_data((7,))
+    torch.manual_seed(0)
+    a = stock(td.clone())
+    torch.manual_seed(0)
+    b = fused(td.clone())
+    for key in a.keys():
+        torch.testing.assert_close(b[key], a[key], rtol=0, atol=0)
+
+
+def test_fused_option_is_refused_for_sac():
+    from torchrl.objectives import SACLoss
+
+    actor, critic = make_nets("sac")
+    with pytest.raises(ValueError, match="TD3Loss only"):
+        PotentialShapingLoss(SACLoss, actor_network=actor, qvalue_network=critic,
+                             potential=linear_potential([0.0] * 5, 0.0), fused=True,
+                             **base_kwargs("sac"))
+
+
+# ------------------------------------------------------------------ potentials
+def _demos(n: int = 64, obs: int = 3, act: int = 2) -> TensorDict:
+    g = torch.Generator().manual_seed(0)
+    return TensorDict({"observation": torch.randn(n, obs, generator=g),
+                       "action": torch.rand(n, act, generator=g) * 2 - 1}, [n])
+
+
+def _members(kind: str, k: int):
+    cls, kw = ((FlowPotential, dict(num_transforms=2, hidden_features=(16, 16))) if kind == "flow"
+               else (GANPotential, dict(hidden_features=(16, 16))))
+    torch.manual_seed(0)
+    ens = EnsemblePotential([cls(3, 2, scale=1.5, **kw) for _ in range(k)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ens.fit(_demos(), epochs=2, progress=False)
+    return ens
+
+
+@pytest.mark.parametrize("kind", ["flow", "gan"])
+def test_fused_potential_matches_member_by_member_values_and_input_gradients(kind):
+    ens = _members(kind, 2)
+    obs, act = torch.randn(2, 5, 3) * 3, (torch.rand(2, 5, 2) * 2 - 1).requires_grad_(True)
+    fused = ens.potential(obs, act)
+    assert ens.__dict__["_fused_cache"][0] is not None  # the fused path ran
+    (g_fused,) = torch.autograd.grad(fused.sum(), act)
+    ref = torch.stack([m._raw(m.normalizer(obs, act).reshape(-1, 5)).reshape(2, 5, 1) * m.scale
+                       for m in ens.members]).mean(0)
+    (g_ref,) = torch.autograd.grad(ref.sum(), act)
+    torch.testing.assert_close(fused, ref, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(g_fused, g_ref, rtol=1e-4, atol=1e-5)
+
+
+def test_fused_potential_follows_weight_changes_and_trainable_members():
+    ens = _members("flow", 2)
+    obs, act = torch.randn(4, 3), torch.rand(4, 2)
+    before = ens.potential(obs, act)
+    with torch.no_grad():  # e.g. load_state_dict: the stacked copy is rebuilt
+        ens.members[0].flow.transform.transforms[0].hyper[0].bias.add_(1.0)
+    after = ens.potential(obs, act)
+    ref = torch.stack([m.potential(obs, act) for m in ens.members]).mean(0)
+    assert not torch.allclose(before, after)
+    torch.testing.assert_close(after, ref, rtol=1e-5, atol=1e-5)
+    ens.members[0].requires_grad_(True)  # trainable: never through a detached copy
+    out = ens.potential(obs, act)
+    assert out.requires_grad
+
+
+def test_fused_potential_is_not_built_for_other_classes():
+    assert FusedPotential.build([linear_potential([0.0] * 5, 0.0)]) is None
+
+
+# ------------------------------------------------------------------ make_adam
+def test_make_adam_picks_a_multi_tensor_kernel_and_refuses_nothing_to_train():
+    w = nn.Parameter(torch.randn(3, 3))
+    optim = make_adam([w, torch.zeros(2)], lr=1e-3)
+    assert optim.defaults["fused"] or optim.defaults["foreach"]
+    assert make_adam([w], lr=1e-3, foreach=True).defaults["foreach"]
+    with pytest.raises(ValueError, match="requires grad"):
+        make_adam([torch.zeros(2)], lr=1e-3)
