@@ -12,7 +12,8 @@ twin critics, policy delay 2, soft update after each actor update):
   transforms [256, 256]), ``rlshape_gan2`` (``GANPotential``, K=2); Φ(s,a) cached
   at insertion as the recipes do. Ablations: ``ablation_td3_unfused``
   (``fused=False``: TorchRL's code with make_adam) and ``ablation_td3_stock_adam``
-  (fused loss, default Adam);
+  (fused loss, default Adam); opt-in ``optin_td3_nf2_distilled``: the NF K=2
+  ensemble distilled into a [256, 256] MLP (``DistilledPotential``, never a default);
 * SAC: the same list with ``SACLoss`` (``sota-implementations/sac`` update for the
   reference).
 
@@ -80,6 +81,14 @@ def potentials(obs_dim: int, act_dim: int) -> dict:
     return out, demos[:128].select("observation")
 
 
+def distill(teacher, obs_dim: int, act_dim: int):
+    """The opt-in DistilledPotential of the NF K=2 ensemble (speed only here)."""
+    from rlshape.potentials import DistilledPotential
+
+    demos = fake_batch(512, obs_dim, act_dim, seed=1)
+    return DistilledPotential.distill(teacher, demos, samples=3000, epochs=2)
+
+
 def variants(obs_dim: int, act_dim: int, algos: list[str]) -> dict:
     batch = fake_batch(256, obs_dim, act_dim)
     pots, demo_states = potentials(obs_dim, act_dim)
@@ -92,6 +101,10 @@ def variants(obs_dim: int, act_dim: int, algos: list[str]) -> dict:
         for k, p in pots.items():
             out[f"rlshape_td3_{k}"] = RlshapeTD3(obs_dim, act_dim, cached[k], potential=p,
                                                  demo_states=demo_states)
+        distilled = distill(pots["nf2"], obs_dim, act_dim)
+        out["optin_td3_nf2_distilled"] = RlshapeTD3(
+            obs_dim, act_dim, add_potential(distilled, batch.clone()), potential=distilled,
+            demo_states=demo_states)
         out["ablation_td3_unfused"] = RlshapeTD3(obs_dim, act_dim, batch, fused=False)
         out["ablation_td3_stock_adam"] = RlshapeTD3(obs_dim, act_dim, batch, fused_adam=False)
         out["ablation_td3_nf2_unfused"] = RlshapeTD3(obs_dim, act_dim, cached["nf2"],
@@ -205,7 +218,7 @@ def plot(result: dict, out: Path) -> None:
     sizes = result["sizes"]
     fig, axes = plt.subplots(1, len(sizes), figsize=(6 * len(sizes), 4), squeeze=False)
     for ax, size in zip(axes[0], sizes):
-        names = [k for k in size["variants"] if not k.startswith("ablation")]
+        names = [k for k in size["variants"] if not k.startswith(("ablation", "optin"))]
         ratios = [size["variants"][k]["ratio_vs_torchrl"] for k in names]
         colors = ["C7" if k.startswith("torchrl") else "C1" if k.startswith("plain") else "C2"
                   for k in names]

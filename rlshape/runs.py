@@ -282,7 +282,9 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
     the noise the exploring policy adds (see ``PotentialBase.smoothing_std``).
     ``scale: auto`` chooses k after fitting with
     :func:`rlshape.potentials.auto_scale` (needs ``exploration_noise`` and
-    ``gamma``; ``auto_scale_target`` is its target), and prints it."""
+    ``gamma``; ``auto_scale_target`` is its target), and prints it. ``distill: true``
+    (opt-in, e.g. ``+potential.distill=true``) then replaces the fitted potential by
+    a :class:`~rlshape.potentials.DistilledPotential` fitted to it."""
     from rlshape.models import make_potential
 
     extra = {k: cfg[k] for k in ("action_smoothing", "observation_smoothing")
@@ -308,6 +310,14 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
             k = auto_scale(potential, demos, exploration_noise=exploration_noise, gamma=gamma,
                            target=float(cfg.get("auto_scale_target", 0.2)), seed=seed)
             print(f"potential.scale=auto: k = {k:.3g}")
+        if cfg.get("distill"):  # opt-in (issue 10): a small MLP Φ_d ≈ Φ replaces Φ
+            from rlshape.potentials import DistilledPotential
+
+            potential = DistilledPotential.distill(potential, demos, seed=seed,
+                                                   exploration_noise=exploration_noise or 0.2)
+            h = potential.history
+            print(f"potential.distill: held-out RMSE {h['val_rmse'][-1]:.3g} "
+                  f"(std of Φ {h['teacher_std']:.3g})")
         potential.to(device)
     return potential
 

@@ -189,3 +189,22 @@ def test_make_adam_picks_a_multi_tensor_kernel_and_refuses_nothing_to_train():
     assert make_adam([w], lr=1e-3, foreach=True).defaults["foreach"]
     with pytest.raises(ValueError, match="requires grad"):
         make_adam([torch.zeros(2)], lr=1e-3)
+
+
+# ------------------------------------------------------------------ distilled potential
+def test_distilled_potential_approximates_its_teacher_and_is_opt_in():
+    from rlshape.potentials import DistilledPotential
+
+    teacher = _members("gan", 1).members[0]
+    demos = _demos()
+    student = DistilledPotential.distill(teacher, demos, samples=600, epochs=40,
+                                         hidden_features=(32, 32))
+    h = student.history
+    assert h["val_rmse"][-1] < 0.5 * h["teacher_std"]  # learns most of Φ's variation
+    assert not any(p.requires_grad for p in student.parameters())
+    out = student(demos[:5].clone())["potential"]
+    assert out.shape == (5, 1)
+    with pytest.raises(TypeError, match="distill"):
+        student.fit(demos)
+    with pytest.raises(ValueError, match="fitted"):
+        DistilledPotential.distill(GANPotential(3, 2), demos)

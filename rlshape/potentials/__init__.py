@@ -3,6 +3,8 @@
 * :class:`FlowPotential` — Φ = k·log(p_ψ(s,a) + b), p_ψ a MAF (eq 4.1).
 * :class:`GANPotential` — Φ = k·(D_ψ(s,a) − b), D_ψ a WGAN-GP critic (eq 4.2).
 * :class:`EnsemblePotential` — mean of K potentials, trainable batched (§4.4.4).
+* :class:`DistilledPotential` — opt-in: a fitted potential regressed into a small MLP
+  (faster updates; a different, approximate potential).
 * :func:`potential_vs_noise` / :func:`plot_potential_vs_noise` — the Φ–σ² curve (§5.4);
   :func:`plot_potential_heatmap` — Φ over a 2-D state plane (fig 5.2);
   :func:`auto_scale` — k from the Φ–σ² drop at the exploration noise.
@@ -13,6 +15,7 @@ All potentials are TensorDictModules with ``in_keys == ["observation", "action"]
 """
 from .autoscale import action_noise_drop, auto_scale
 from .base import InputNormalizer, PotentialBase
+from .distilled import DistilledPotential
 from .diagnostics import NoiseCurve, plot_potential_heatmap, plot_potential_vs_noise, potential_vs_noise
 from .ensemble import EnsemblePotential
 from .flow import FlowPotential
@@ -21,6 +24,7 @@ from .gan import GANPotential
 __all__ = [
     "action_noise_drop",
     "auto_scale",
+    "DistilledPotential",
     "EnsemblePotential",
     "FlowPotential",
     "GANPotential",
