@@ -208,3 +208,16 @@ def test_distilled_potential_approximates_its_teacher_and_is_opt_in():
         student.fit(demos)
     with pytest.raises(ValueError, match="fitted"):
         DistilledPotential.distill(GANPotential(3, 2), demos)
+
+
+def test_lazy_actor_metadata_is_the_value_at_call_time():
+    stock, shaped = build_pair("td3", fused=True)
+    td = make_data((8,))
+    _, meta_stock = stock.actor_loss(td.clone())
+    _, meta = shaped.actor_loss(td.clone())
+    with torch.no_grad():  # an optimiser step before the metadata is read
+        for p in shaped.qvalue_network_params.values(True, True):
+            p.add_(1.0)
+    assert list(meta) == ["state_action_value_actor"]
+    torch.testing.assert_close(meta["state_action_value_actor"],
+                               meta_stock["state_action_value_actor"], **TOL)

@@ -26,6 +26,7 @@ any of this fails, the base ``TD3Loss`` code runs (same values).
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import torch
@@ -288,15 +289,21 @@ class FusedTD3:
         phi = self._potential_at(inputs, tensordict.batch_size, None)
         if phi is not None:
             q = q + phi
-        with torch.no_grad():  # the other copies: metadata only, as TorchRL reports it
-            rest = critic(params[1:], x.detach().expand(self.num_qvalue_nets - 1, *x.shape),
-                          copies=True)
-            if phi is not None:
-                rest = rest + phi.detach()
         q = q.squeeze(-1)
-        value = torch.cat([q.detach().unsqueeze(0), rest.squeeze(-1)], 0)
         loss = self._reduce_loss(-q, tensordict=tensordict, weights=None)
-        return loss, {"state_action_value_actor": value}
+        # the other copies only feed the metadata: evaluated when it is read, on a
+        # snapshot of their weights taken now (an optimiser step may come first)
+        rest = params[1:].clone()
+        x, q0 = x.detach(), q.detach()
+        phi = None if phi is None else phi.detach()
+
+        def all_copies() -> Tensor:
+            with torch.no_grad():
+                out = critic(rest, x.expand(rest.batch_size[0], *x.shape), copies=True)
+                out = out if phi is None else out + phi
+            return torch.cat([q0.unsqueeze(0), out.squeeze(-1)], 0)
+
+        return loss, _LazyMetadata("state_action_value_actor", all_copies)
 
     # -- helpers -------------------------------------------------------------------
     @staticmethod
@@ -305,6 +312,26 @@ class FusedTD3:
 
     def _cached_phi(self, tensordict: TensorDictBase) -> Tensor | None:
         return None
+
+
+class _LazyMetadata(Mapping):
+    """``{key: value}`` whose value is computed at the first read (then kept)."""
+
+    def __init__(self, key: str, compute: Callable[[], Tensor]) -> None:
+        self._key, self._compute, self._value = key, compute, None
+
+    def __getitem__(self, key: str) -> Tensor:
+        if key != self._key:
+            raise KeyError(key)
+        if self._value is None:
+            self._value = self._compute()
+        return self._value
+
+    def __iter__(self) -> Iterator[str]:
+        return iter((self._key,))
+
+    def __len__(self) -> int:
+        return 1
 
 
 def _join(root: NestedKey, key: NestedKey) -> tuple:

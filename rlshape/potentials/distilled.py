@@ -128,7 +128,7 @@ class DistilledPotential(PotentialBase):
                 optim.zero_grad()
                 loss.backward()
                 optim.step()
-                total += float(loss) * b.numel()
+                total += float(loss.detach()) * b.numel()
             with torch.no_grad():
                 rmse = float((student.raw(s[val], a[val]) - y[val]).pow(2).mean().sqrt())
             history["epoch"].append(epoch)
