@@ -1,0 +1,301 @@
+"""``make_shaping_trainer(cfg, run_dir)``: the recipes' TorchRL Trainer, assembled.
+
+TD3 or SAC (the config section ``td3`` or ``sac`` decides), with a fitted,
+frozen potential (``potential.kind=nf|gan``) or without one
+(``potential.kind=none``: plain TD3/SAC, + BC-init with ``bc.epochs > 0``, the
+TD3+BC(λ) / Q-filter baselines with ``td3.bc_lambda``, BC alone with
+``bc.only``). Start-up (envs, demos, potential fit, seeding, the run folder's
+recorder) comes from :mod:`rlshape.runs`; the loop is a
+:class:`torchrl.trainers.Trainer` with an rlshape stepper and hooks
+(:mod:`rlshape.trainers.steppers`, :mod:`rlshape.trainers.hooks`) and
+checkpointing (:mod:`rlshape.trainers.checkpoint`). Config keys read besides
+the recipes' sections: ``resume``, ``deterministic``, ``checkpoint.every``,
+``checkpoint.keep``, ``checkpoint.on_signal``.
+"""
+from __future__ import annotations
+
+import shutil
+import time
+import warnings
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+from torchrl.checkpoint import Checkpoint
+from torchrl.collectors import Collector
+from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss
+from torchrl.trainers import Trainer
+
+from rlshape.data import ShapingReplay
+from rlshape.evaluation import evaluate
+from rlshape.models import make_critic, make_exploration_policy, make_sac_actor, make_td3_actor
+from rlshape.objectives import (
+    FusedTD3Loss,
+    PotentialShapingLoss,
+    actor_diagnostics,
+    pretrain_bc,
+    td3_bc_actor_loss,
+)
+from rlshape.optim import make_adam
+from rlshape.runs import (
+    RunRecorder,
+    fit_potential_from_config,
+    make_task,
+    schedule_from_config,
+    seed_everything,
+    select_device,
+    validate_config,
+)
+from rlshape.trainers.checkpoint import CheckpointHook, latest_checkpoint, load_checkpoint
+from rlshape.trainers.hooks import (
+    BCPretrainHook,
+    DemoActorStates,
+    EvaluationHook,
+    LossLogHook,
+    ScaleScheduleHook,
+    ShapingReplayHook,
+    TargetUpdateHook,
+)
+from rlshape.trainers.steppers import ShapingSACStepper, ShapingTD3Stepper
+
+
+@dataclass
+class ShapingRun:
+    """A built run: the Trainer and the parts a recipe reports on.
+
+    Call :meth:`train`; it returns the summary (also written to
+    ``summary.json``), or ``None`` when a signal stopped the run after a
+    checkpoint (:attr:`signal_received` holds it).
+    """
+
+    cfg: Any
+    run_dir: Path
+    trainer: Trainer
+    recorder: RunRecorder
+    actor: Any
+    loss: Any
+    replay: ShapingReplay
+    evaluation: EvaluationHook
+    checkpointing: CheckpointHook
+    bc: BCPretrainHook | None
+    title: str
+    resumed_from: Path | None = None
+    save_actor: bool = True
+
+    @property
+    def signal_received(self) -> int | None:
+        return self.checkpointing.signal_received
+
+    def train(self) -> dict | None:
+        cfg = self.cfg
+        if cfg.get("bc") is not None and cfg.bc.get("only"):  # the BC baseline (§5.1)
+            self.bc()
+            self.evaluation.log_row(0, 0)
+            self.evaluation.log_row(int(cfg.env.total_frames), 0)
+            torch.save(self.actor.state_dict(), self.run_dir / "actor.pt")
+            return self.recorder.finish({"env_steps": 0, "updates": 0,
+                                         "wall_time_s": self.evaluation.wall_time},
+                                        title=f"BC on {cfg.env.name}, seed {cfg.seed}")
+        self.trainer.train()
+        if self.signal_received is not None:
+            print(f"stopped by signal {self.signal_received} at "
+                  f"{self.trainer.collected_frames} env steps; checkpoint "
+                  f"{self.checkpointing.last_saved}", flush=True)
+            return None
+        if self.save_actor:  # for trajectory plots (fig 5.6)
+            torch.save(self.actor.state_dict(), self.run_dir / "actor.pt")
+        return self.recorder.finish({
+            "env_steps": int(self.trainer.collected_frames),
+            "updates": int(self.trainer.optimization_stepper.num_updates),
+            "wall_time_s": self.evaluation.wall_time,
+        }, title=self.title)
+
+
+def _trainer(cfg: Any, collector: Collector, loss: Any, stepper: Any) -> Trainer:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        return Trainer(collector=collector, total_frames=int(cfg.env.total_frames), frame_skip=1,
+                       optim_steps_per_batch=int(cfg.env.updates_per_batch), loss_module=loss,
+                       optimization_stepper=stepper, logger=None,
+                       progress_bar=bool(cfg.progress), seed=None, checkpoint=Checkpoint(),
+                       auto_log_optim_steps=False)
+
+
+def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None = None
+                         ) -> ShapingRun:
+    """Build the run described by a recipe config (``td3_shaping.yaml`` or
+    ``sac_shaping.yaml``) with its run folder ``run_dir``.
+
+    The build always repeats the start-up deterministically (envs, demos,
+    potential fit, networks). With ``resume=true`` and a checkpoint in
+    ``run_dir/checkpoints``, that checkpoint is then verified and loaded:
+    weights, optimisers, replay buffers, counters, RNG states and the
+    ``metrics.csv`` rows replace the fresh ones, and BC pre-training is
+    skipped. Otherwise stale checkpoints in ``run_dir`` are removed.
+    """
+    algo = "td3" if "td3" in cfg else "sac"
+    section = cfg[algo]
+    run_dir = Path(run_dir)
+    device = select_device(cfg.device)
+    seed_everything(cfg.seed, deterministic=bool(cfg.get("deterministic", False)))
+    recorder = RunRecorder(run_dir, OmegaConf.to_container(cfg, resolve=True),
+                           backends=cfg.logger.backends, exp_name=exp_name or f"{algo}_shaping",
+                           optimal_return=cfg.env.optimal_return)
+
+    # 1. Environments and demonstrations
+    task = make_task(cfg, device)
+    env, eval_env, demos, action_spec = task.env, task.eval_env, task.demos, task.action_spec
+    obs_dim, act_dim = task.observation_dim, task.action_dim
+    validate_config(cfg, demos.shape[0])  # clear errors for inconsistent values
+    hybrid = algo == "td3" and section.bc_lambda is not None
+    if hybrid and cfg.potential.kind != "none":
+        warnings.warn(f"td3.bc_lambda={section.bc_lambda} with potential.kind="
+                      f"{cfg.potential.kind}: the TD3+BC(λ) actor loss replaces the shaped "
+                      "actor loss −(Q̃+Φ); use potential.kind=none for the eq 5.1 baseline",
+                      UserWarning, stacklevel=2)
+
+    # 2. Shaping potential: fit K members (batched), then frozen
+    extra = dict(exploration_noise=section.exploration_noise, gamma=section.gamma) \
+        if algo == "td3" else {}
+    potential = fit_potential_from_config(cfg.potential, demos, obs_dim, act_dim, seed=cfg.seed,
+                                          progress=cfg.progress, device=device, **extra)
+    schedule = schedule_from_config(cfg.potential)  # k_t multiplier (§4.4.5)
+
+    # 3. Actor and critic; BC initialisation (eq 4.13 / 4.14) runs at the Trainer's setup
+    if algo == "td3":
+        actor = make_td3_actor(obs_dim, action_spec, section.hidden, device=device)
+        bc_kwargs = dict(criterion="mse", val_fraction=cfg.bc.val_fraction,
+                         patience=cfg.bc.patience)
+    else:
+        actor = make_sac_actor(obs_dim, action_spec, section.hidden, device=device)
+        bc_kwargs = dict(criterion="nll", action_low=action_spec.space.low,
+                         action_high=action_spec.space.high)
+    critic = make_critic(obs_dim, act_dim, section.hidden, device=device)
+
+    # 4. Loss on the shaped MDP, or the stock loss without a potential
+    if algo == "td3":
+        base, kwargs = TD3Loss, dict(policy_noise=section.policy_noise,
+                                     noise_clip=section.noise_clip)
+    else:
+        base, kwargs = SACLoss, dict(alpha_init=section.alpha_init,
+                                     fixed_alpha=section.fixed_alpha)
+    kwargs.update(actor_network=actor, qvalue_network=critic, action_spec=action_spec,
+                  loss_function="l2", num_qvalue_nets=2)
+    if potential is not None:
+        loss = PotentialShapingLoss(base, potential=potential, scale=schedule, **kwargs)
+    else:
+        loss = FusedTD3Loss(**kwargs) if base is TD3Loss else base(**kwargs)  # issue 10
+    loss.make_value_estimator(gamma=section.gamma)
+    target_updater = SoftUpdate(loss, tau=section.tau)
+    optim_actor = make_adam(loss.actor_network_params.values(True, True),
+                            lr=section.actor_lr)
+    optim_critic = make_adam(loss.qvalue_network_params.values(True, True),
+                             lr=section.critic_lr)
+
+    # 5. Replay: 1-step (+ n-step) buffer, demo buffer for the actor, cached Φ(s,a)
+    if algo == "td3":
+        actor_demos = potential is not None or hybrid  # demo states in the actor update
+        # demo transitions in the critic batches for every method that uses the demos
+        critic_demos = actor_demos or cfg.bc.epochs > 0
+        replay = ShapingReplay(
+            section.buffer_size, section.batch_size, gamma=section.gamma, nstep=section.nstep,
+            nstep_capacity=section.nstep_buffer_size,
+            demos=demos if actor_demos or critic_demos else None,
+            demo_batch_size=section.demo_batch_size if actor_demos else 0, potential=potential,
+            demo_critic_fraction=section.demo_critic_fraction if critic_demos else 0.0,
+            device=device)
+        policy = make_exploration_policy(actor, action_spec, noise_std=section.exploration_noise,
+                                         random_prob=section.random_action_prob, device=device)
+    else:
+        replay = ShapingReplay(
+            section.buffer_size, section.batch_size, gamma=section.gamma, nstep=section.nstep,
+            nstep_capacity=section.nstep_buffer_size,
+            demos=demos if potential is not None else None,
+            demo_batch_size=section.demo_batch_size, potential=potential, device=device)
+        policy = actor  # the stochastic actor explores by itself
+    collector = Collector(env, policy, frames_per_batch=cfg.env.frames_per_batch,
+                          total_frames=cfg.env.total_frames, device=device,
+                          init_random_frames=cfg.env.init_random_frames,
+                          auto_register_policy_transforms=True)
+
+    # 6. The Trainer: stepper, then the hooks in the order they act on a batch
+    if algo == "td3":
+        objective = None
+        if hybrid:  # λ·J_TD3 on RL states + J_BC on demo pairs (eq 5.1)
+            def objective(states):
+                return td3_bc_actor_loss(loss, states, replay.sample_demos(),
+                                         bc_lambda=section.bc_lambda, q_filter=section.q_filter)
+        stepper = ShapingTD3Stepper(
+            loss, optim_actor, optim_critic, policy_delay=section.policy_delay,
+            critic_warmup=section.critic_warmup, actor_objective=objective,
+            target_updater=target_updater if section.target_update == "step" else None)
+    else:
+        optim_alpha = None if section.fixed_alpha else torch.optim.Adam([loss.log_alpha],
+                                                                         lr=section.alpha_lr)
+        stepper = ShapingSACStepper(loss, optim_actor, optim_critic, optim_alpha,
+                                    target_updater=target_updater)
+    trainer = _trainer(cfg, collector, loss, stepper)
+
+    bc = None
+    if cfg.bc.epochs > 0:
+        bc = BCPretrainHook(partial(pretrain_bc, actor, demos.to(device), epochs=cfg.bc.epochs,
+                                    batch_size=cfg.bc.batch_size, lr=cfg.bc.lr,
+                                    progress=cfg.progress, seed=cfg.seed, **bc_kwargs),
+                            target_updater)
+        bc.register(trainer)
+    ckpt_cfg = cfg.get("checkpoint") or {}
+    checkpointing = CheckpointHook(run_dir / "checkpoints", every=ckpt_cfg.get("every"),
+                                   keep=int(ckpt_cfg.get("keep", 2)),
+                                   on_signal=bool(ckpt_cfg.get("on_signal", True)))
+    diag_demos = demos[torch.randperm(demos.shape[0], generator=torch.Generator().manual_seed(0))
+                       [:256]].to(device)
+
+    def extra_columns(step: int) -> dict:
+        if algo == "sac":
+            return {"alpha": loss.log_alpha.exp().item(), "potential_scale": schedule(step)}
+        row = {"potential_scale": schedule(step),
+               "potential_k": float(potential.scale) if potential is not None else 0.0}
+        if cfg.diagnostics and len(replay) > 0:  # ∇Q̃ vs ∇Φ at π(s), drift from the demos
+            diag = actor_diagnostics(loss, actor, replay.buffer.sample(), diag_demos)
+            row.update({f"diag/{k}": round(v, 5) for k, v in diag.items()})
+        return row
+
+    evaluation = EvaluationHook(
+        recorder, partial(evaluate, eval_env, actor, num_episodes=cfg.env.eval_episodes,
+                          max_steps=cfg.env.horizon),
+        every=cfg.env.eval_every, total_frames=cfg.env.total_frames, extra=extra_columns)
+    evaluation.register(trainer)
+    if algo == "td3" and section.target_update == "epoch":  # Algorithm 2 lines 20-22
+        TargetUpdateHook(target_updater).register(trainer)
+    ShapingReplayHook(replay, clear_nstep=bool(section.get("nstep_clear", False)),
+                      device=device).register(trainer)
+    if potential is not None:
+        ScaleScheduleHook(loss).register(trainer)
+    if not hybrid:  # −(Q̃ + Φ) on RL and demo states (eq 4.7, §4.4.2)
+        DemoActorStates(replay, actor.in_keys).register(trainer)
+    LossLogHook(recorder, ("loss_qvalue",) if algo == "td3" else ("loss_qvalue", "loss_actor")
+                ).register(trainer)
+    checkpointing.register(trainer)
+
+    # 7. Resume from the latest checkpoint, or start clean
+    name = "TD3" if algo == "td3" else "SAC"
+    run = ShapingRun(cfg, run_dir, trainer, recorder, actor, loss, replay, evaluation,
+                     checkpointing, bc, save_actor=algo == "td3",
+                     title=f"{name}+shaping ({cfg.potential.kind}) on {cfg.env.name}, "
+                           f"seed {cfg.seed}")
+    if cfg.get("resume", False) and (path := latest_checkpoint(run_dir / "checkpoints")):
+        load_checkpoint(trainer, path)
+        env.set_seed(int(cfg.seed) + int(trainer.collected_frames))  # fresh episodes
+        run.resumed_from = path
+        print(f"resumed from {path} at {trainer.collected_frames} env steps", flush=True)
+    else:
+        if cfg.get("resume", False):
+            print(f"resume=true: no checkpoint in {run_dir / 'checkpoints'}, starting fresh")
+        shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+    return run
+
+
+__all__ = ["ShapingRun", "make_shaping_trainer"]

@@ -1,0 +1,199 @@
+"""Checkpoints of a shaping Trainer: atomic, checksummed, refused when corrupted.
+
+A checkpoint is a :class:`torchrl.checkpoint.Checkpoint` directory holding
+every component the Trainer registered on it (loss module: actor, critics,
+targets and potentials; the stepper: optimisers and update count; collector;
+Trainer counters; the rlshape hooks' state: replay buffers via
+``ReplayBuffer.dump`` as TensorDict memmap storage, evaluation rows, BC done)
+plus the process RNG states (``torchrl.checkpoint.GlobalRNGState``), with the
+size and SHA-256 of each of its files in ``checksums.json``
+(:func:`rlshape.data.integrity.record_files`).
+
+Layout under ``<run_dir>/checkpoints/``::
+
+    step_000001200/       one checkpoint (TorchRL manifest + components + checksums.json)
+    step_000001600/
+    latest.json           {"name": "step_000001600", "step": 1600, "checksums_sha256": ...}
+
+Writing is atomic: a checkpoint is built in a hidden staging directory, its
+checksums are recorded, it is renamed into place, and only then is
+``latest.json`` replaced (temp file + ``os.replace``). A kill at any moment
+leaves ``latest.json`` naming a complete checkpoint; stale staging
+directories are removed by the next save. Loading copies every recorded file
+into a private directory, reading each one read-only and checking its size and
+checksum (the files on disk are never written to); a mismatch raises
+``ValueError`` naming the file.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import tempfile
+import threading
+import uuid
+from pathlib import Path
+from typing import Any
+
+from torchrl.checkpoint import GlobalRNGState
+from torchrl.trainers import TrainerHookBase
+
+from rlshape.data.integrity import copy_verified, read_json, record_files
+
+CHECKSUMS = "checksums.json"
+LATEST = "latest.json"
+
+
+def _atomic_write_json(path: Path, value: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{uuid.uuid4().hex}")
+    with open(tmp, "w") as fh:
+        json.dump(value, fh, indent=2)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def save_checkpoint(trainer: Any, directory: str | Path, *, keep: int = 2) -> Path:
+    """Write the Trainer's checkpoint for its current env-step count under
+    ``directory`` and point ``latest.json`` at it; keep the ``keep`` newest."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    for stale in directory.glob(".step_*"):  # left by a save that was killed
+        shutil.rmtree(stale, ignore_errors=True)
+    step = int(trainer.collected_frames)
+    name = f"step_{step:09d}"
+    stage = directory / f".{name}.stage-{uuid.uuid4().hex}"
+    trainer.checkpoint.save(stage, metadata={"collected_frames": step,
+                                             "optim_steps": int(trainer._optim_count)})
+    checksums = record_files(stage)
+    _atomic_write_json(stage / CHECKSUMS, checksums)
+    final = directory / name
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(stage, final)
+    digest = hashlib.sha256((final / CHECKSUMS).read_bytes()).hexdigest()
+    _atomic_write_json(directory / LATEST, {"name": name, "step": step,
+                                            "checksums_sha256": digest})
+    names = sorted(p.name for p in directory.glob("step_*") if p.is_dir())
+    for old in names[:-keep] if keep > 0 else []:
+        if old != name:
+            shutil.rmtree(directory / old, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(directory: str | Path) -> Path | None:
+    """The checkpoint ``latest.json`` names under ``directory``; ``None`` if none."""
+    pointer = read_json(Path(directory) / LATEST, label="checkpoint")
+    if pointer is None:
+        return None
+    path = Path(directory) / str(pointer["name"])
+    if not path.is_dir():
+        raise ValueError(f"checkpoint {path} named by {Path(directory) / LATEST} is missing")
+    return path
+
+
+def load_checkpoint(trainer: Any, path: str | Path) -> Path:
+    """Verify the checkpoint at ``path`` (read-only, sizes + SHA-256 of every
+    file) and load it into ``trainer``. Raises ``ValueError`` naming the first
+    file that is missing, truncated or corrupted; nothing on disk is changed."""
+    path = Path(path)
+    recorded = read_json(path / CHECKSUMS, label="checkpoint")
+    if recorded is None:
+        raise ValueError(f"checkpoint {path} has no {CHECKSUMS}: it was not written "
+                         "completely, or not by rlshape")
+    pointer = read_json(path.parent / LATEST, label="checkpoint")
+    if pointer is not None and pointer.get("name") == path.name:
+        digest = hashlib.sha256((path / CHECKSUMS).read_bytes()).hexdigest()
+        if digest != pointer.get("checksums_sha256"):
+            raise ValueError(f"checkpoint file {path / CHECKSUMS} is corrupted: its SHA-256 "
+                             f"differs from the one recorded in {path.parent / LATEST}")
+    with tempfile.TemporaryDirectory(prefix="rlshape-ckpt-", ignore_cleanup_errors=True) as tmp:
+        copy = Path(tmp) / path.name
+        copy_verified(path, recorded, copy, label="checkpoint")
+        trainer.load_from_file(copy)
+    return path
+
+
+class CheckpointHook(TrainerHookBase):
+    """Saves a checkpoint every ``every`` env steps and on SIGINT / SIGTERM.
+
+    Registered at ``post_steps`` (after the batch's updates, target update and
+    n-step clearing), with the process RNG states as a Trainer module. From the
+    Trainer's ``setup`` to its ``shutdown`` the two signals are caught: the
+    first one makes the hook save a checkpoint at the end of the current batch
+    and stop the Trainer (:attr:`signal_received` tells the recipe to exit
+    without writing ``summary.json``); a second one interrupts at once.
+
+    Args:
+        directory: where the checkpoints go (``<run_dir>/checkpoints``).
+        every: env steps between checkpoints; ``None`` saves on signals only.
+        keep: number of checkpoints kept.
+        on_signal: catch SIGINT / SIGTERM (default) or leave them alone.
+    """
+
+    def __init__(self, directory: str | Path, *, every: int | None = None, keep: int = 2,
+                 on_signal: bool = True) -> None:
+        if every is not None and every <= 0:
+            raise ValueError(f"checkpoint.every must be a positive number of env steps, "
+                             f"got {every}")
+        self.directory = Path(directory)
+        self.every = every
+        self.keep = keep
+        self.on_signal = on_signal
+        self.signal_received: int | None = None
+        self.last_saved: Path | None = None
+        self._last_step = 0
+        self._previous: dict[int, Any] = {}
+        self._trainer: Any = None
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.signal_received is not None:  # a second signal: stop now
+            self._restore_signals()
+            raise KeyboardInterrupt
+        self.signal_received = signum
+        print(f"\n{signal.Signals(signum).name}: saving a checkpoint after this batch, then "
+              "stopping (resume=true continues)", flush=True)
+
+    def _install_signals(self) -> None:
+        # signal handlers can only be set from the main thread (not in a worker thread)
+        if self.on_signal and threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._handler)
+
+    def _restore_signals(self) -> None:
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+        self._previous.clear()
+
+    def save(self) -> Path:
+        self.last_saved = save_checkpoint(self._trainer, self.directory, keep=self.keep)
+        self._last_step = int(self._trainer.collected_frames)
+        return self.last_saved
+
+    def __call__(self) -> None:
+        frames = int(self._trainer.collected_frames)
+        if self.signal_received is not None:
+            self.save()
+            self._trainer.request_stop(f"signal {self.signal_received}")
+        elif self.every is not None and frames - self._last_step >= self.every \
+                and frames < self._trainer.total_frames:
+            self.save()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"last_step": self._last_step}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._last_step = int(state_dict["last_step"])
+
+    def register(self, trainer: Any, name: str = "checkpointing") -> None:
+        self._trainer = trainer
+        trainer.register_op("setup", self._install_signals)
+        trainer.register_op("post_steps", self)
+        trainer.register_op("shutdown", self._restore_signals)
+        trainer.register_module("rng", GlobalRNGState())
+        trainer.register_module(name, self)
+
+
+__all__ = ["CheckpointHook", "latest_checkpoint", "load_checkpoint", "save_checkpoint"]

@@ -1,0 +1,326 @@
+"""rlshape's parts as TorchRL :class:`~torchrl.trainers.Trainer` hooks.
+
+Each is a small :class:`~torchrl.trainers.TrainerHookBase` whose
+``register(trainer)`` puts it at its stage (TorchRL 0.14's non-deprecated
+stages; the optimisation itself is an
+:class:`~torchrl.trainers.OptimizationStepper`, see
+:mod:`rlshape.trainers.steppers`) and, when it holds state, registers it as a
+Trainer module so that checkpoints carry it:
+
+=======================  ===========================  ==========================================
+hook                     stage(s)                     job
+=======================  ===========================  ==========================================
+``EvaluationHook``       batch_process, shutdown,     deterministic evaluation every ``every``
+                         post_steps_log               env steps into ``metrics.csv``
+``ShapingReplayHook``    batch_process,               store collected data in B (+ Bⁿ) with
+                         process_optim_batch,         Φ(s,a) cached at insertion; draw the
+                         post_steps                   critic batch; clear Bⁿ after each epoch
+``DemoActorStates``      (the stepper)                demo states in every actor batch
+``ScaleScheduleHook``    pre_optim_steps /            ``loss.set_step(t)`` for the k_t schedule
+                         post_optim
+``BCPretrainHook``       setup                        BC pre-training before the first update
+``TargetUpdateHook``     post_steps                   one soft target update per epoch
+``LossLogHook``          post_steps                   last losses to the run's loggers
+=======================  ===========================  ==========================================
+
+Register ``EvaluationHook`` before ``ShapingReplayHook``: the policy that
+collected a batch is evaluated before the batch is stored (the recipes' order).
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from typing import Any, Callable
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.trainers import TrainerHookBase
+
+
+class ShapingReplayHook(TrainerHookBase):
+    """Feeds a :class:`~rlshape.data.ShapingReplay` from the collector and the
+    optimisation steps from it.
+
+    * ``batch_process``: ``replay.extend(batch)`` (1-step buffer B, n-step buffer
+      Bⁿ with the terminal fix, Φ(s,a) cached under ``"potential"``);
+    * ``process_optim_batch``: returns ``replay.sample_critic()``;
+    * ``post_steps``: ``replay.clear_nstep()`` when ``clear_nstep`` (Algorithm 2
+      line 23).
+
+    Checkpoints store the RL and n-step buffers with ``ReplayBuffer.dump``
+    (TensorDict memmap storage); the demo buffers are rebuilt from the demos.
+    """
+
+    def __init__(self, replay: Any, *, clear_nstep: bool = True,
+                 device: torch.device | str | None = None) -> None:
+        self.replay = replay
+        self.clear_nstep = clear_nstep
+        self.device = device
+
+    def extend(self, batch: TensorDictBase) -> None:
+        self.replay.extend(batch if self.device is None else batch.to(self.device))
+
+    def sample(self, batch: TensorDictBase) -> TensorDictBase:
+        return self.replay.sample_critic()
+
+    def end_of_epoch(self) -> None:
+        if self.clear_nstep:
+            self.replay.clear_nstep()
+
+    def _buffers(self) -> dict[str, Any]:
+        out = {"rl": self.replay.buffer}
+        if self.replay.nstep_buffer is not None:
+            out["nstep"] = self.replay.nstep_buffer
+        return out
+
+    def dump(self, path) -> None:
+        """Write the RL (and n-step) buffers under ``path`` (memmap storage)."""
+        from pathlib import Path
+
+        for name, buffer in self._buffers().items():
+            buffer.dump(Path(path) / name)
+
+    def load(self, path) -> None:
+        from pathlib import Path
+
+        for name, buffer in self._buffers().items():
+            buffer.load(Path(path) / name)
+
+    def state_dict(self) -> dict[str, Any]:  # the buffers go through dump/load
+        return {}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        return
+
+    def register(self, trainer: Any, name: str = "shaping_replay") -> None:
+        trainer.register_op("batch_process", self.extend)
+        trainer.register_op("process_optim_batch", self.sample)
+        trainer.register_op("post_steps", self.end_of_epoch)
+        trainer.register_module(name, self)
+
+
+class DemoActorStates(TrainerHookBase):
+    """Adds ``replay.sample_demos()`` states to every actor batch (§4.4.2): the
+    actor update of the Trainer's stepper sees the critic batch's RL states
+    followed by ``replay.demo_buffer``'s batch size of demo states."""
+
+    def __init__(self, replay: Any, keys: list) -> None:
+        self.replay = replay
+        self.keys = list(keys)
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        return self.replay.sample_actor(batch, self.keys)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        return
+
+    def register(self, trainer: Any, name: str = "demo_actor_states") -> None:
+        trainer.optimization_stepper.actor_states = self
+
+
+class ScaleScheduleHook(TrainerHookBase):
+    """Tells the loss the step of its k_t schedule (``loss.set_step(t)``).
+
+    Args:
+        loss: a :class:`~rlshape.objectives.PotentialShapingLoss`.
+        unit: ``"frames"`` (the recipes': ``t`` = env steps collected, set once
+            per batch before its updates) or ``"optim_steps"`` (``t`` = the
+            Trainer's optimisation-step count, set after every step).
+    """
+
+    def __init__(self, loss: Any, unit: str = "frames") -> None:
+        if unit not in ("frames", "optim_steps"):
+            raise ValueError(f"unit must be 'frames' or 'optim_steps', got {unit!r}")
+        self.loss = loss
+        self.unit = unit
+        self._trainer: Any = None
+
+    def __call__(self) -> None:
+        t = self._trainer.collected_frames if self.unit == "frames" else self._trainer._optim_count
+        self.loss.set_step(int(t))
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        return
+
+    def register(self, trainer: Any, name: str = "scale_schedule") -> None:
+        self._trainer = trainer
+        trainer.register_op("pre_optim_steps" if self.unit == "frames" else "post_optim", self)
+
+
+class BCPretrainHook(TrainerHookBase):
+    """Behaviour cloning before the first collection (Trainer ``setup``), then
+    the loss's target networks are reset to the cloned weights (as if the loss
+    had been built after BC). Skipped when resumed from a checkpoint.
+
+    Args:
+        pretrain: ``() -> Any``, e.g. ``partial(pretrain_bc, actor, demos, ...)``.
+        target_updater: a TorchRL target updater whose ``init_()`` copies the
+            online weights into the targets, or ``None``.
+    """
+
+    def __init__(self, pretrain: Callable[[], Any], target_updater: Any | None = None) -> None:
+        self.pretrain = pretrain
+        self.target_updater = target_updater
+        self.done = False
+
+    def __call__(self) -> None:
+        if self.done:
+            return
+        self.pretrain()
+        if self.target_updater is not None:
+            with warnings.catch_warnings():  # "Updated already initialized": on purpose
+                warnings.simplefilter("ignore", UserWarning)
+                self.target_updater.init_()
+        self.done = True
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"done": self.done}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.done = bool(state_dict["done"])
+
+    def register(self, trainer: Any, name: str = "bc_pretrain") -> None:
+        trainer.register_op("setup", self)
+        trainer.register_module(name, self)
+
+
+class TargetUpdateHook(TrainerHookBase):
+    """One ``target_updater.step()`` after the optimisation steps of each
+    collected batch (Algorithm 2 lines 20-22)."""
+
+    def __init__(self, target_updater: Any) -> None:
+        self.target_updater = target_updater
+
+    def __call__(self) -> None:
+        self.target_updater.step()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        return
+
+    def register(self, trainer: Any, name: str = "target_update") -> None:
+        trainer.register_op("post_steps", self)
+
+
+class LossLogHook(TrainerHookBase):
+    """After each batch, the stepper's latest ``keys`` losses to
+    ``recorder.log_scalars`` at the env-step count."""
+
+    def __init__(self, recorder: Any, keys: tuple[str, ...] = ("loss_qvalue",)) -> None:
+        self.recorder = recorder
+        self.keys = keys
+        self._trainer: Any = None
+
+    def __call__(self) -> None:
+        last = self._trainer.optimization_stepper.last
+        self.recorder.log_scalars({k: last[k] for k in self.keys}, self._trainer.collected_frames)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        return
+
+    def register(self, trainer: Any, name: str = "loss_log") -> None:
+        self._trainer = trainer
+        trainer.register_op("post_steps", self)
+
+
+class EvaluationHook(TrainerHookBase):
+    """Deterministic evaluation every ``every`` env steps, one row per
+    evaluation in ``metrics.csv`` (through a :class:`~rlshape.runs.RunRecorder`).
+
+    At ``batch_process`` — before the batch is stored or learned from — the
+    policy that collected it is evaluated when the env steps collected before
+    it reach the next evaluation step (0, ``every``, 2·``every``, …). At
+    ``shutdown`` a finished run (all ``total_frames`` collected) is evaluated
+    once more. Rows: ``step``, ``eval_success``, ``eval_return``, ``updates``,
+    ``wall_time_s``, then ``extra(step)``'s columns.
+
+    Its state (the rows so far, the next evaluation step, the wall time spent)
+    is checkpointed, so a resumed run rewrites ``metrics.csv`` up to its
+    checkpoint and every evaluation appears exactly once.
+
+    Args:
+        recorder: the run's recorder.
+        evaluate: ``() -> {"success", "return", ...}``.
+        every: env steps between evaluations.
+        total_frames: the run's budget (for the final evaluation).
+        extra: ``step -> {column: value}`` appended to each row, or ``None``.
+    """
+
+    def __init__(self, recorder: Any, evaluate: Callable[[], dict], *, every: int,
+                 total_frames: int, extra: Callable[[int], dict] | None = None) -> None:
+        self.recorder = recorder
+        self.evaluate = evaluate
+        self.every = int(every)
+        self.total_frames = int(total_frames)
+        self.extra = extra
+        self.next_eval = 0
+        self.start_time = time.time()
+        self.elapsed_before = 0.0  # wall time of the run's earlier segments (resume)
+        self.last: dict = {}
+        self._trainer: Any = None
+
+    @property
+    def wall_time(self) -> float:
+        return self.elapsed_before + time.time() - self.start_time
+
+    def log_row(self, step: int, updates: int) -> dict:
+        metrics = self.evaluate()
+        row = {"step": step, "eval_success": metrics["success"],
+               "eval_return": metrics["return"], "updates": updates,
+               "wall_time_s": self.wall_time}
+        if self.extra is not None:
+            row.update(self.extra(step))
+        self.recorder.log_eval(row)
+        self.last = metrics
+        return metrics
+
+    def _updates(self) -> int:
+        return int(getattr(self._trainer.optimization_stepper, "num_updates", 0))
+
+    def on_batch(self, batch: TensorDictBase) -> None:
+        frames = self._trainer.collected_frames
+        if frames >= self.next_eval:
+            self.log_row(frames, self._updates())
+            self.next_eval += self.every
+
+    def on_shutdown(self) -> None:
+        if self._trainer.collected_frames >= self.total_frames:
+            self.log_row(self._trainer.collected_frames, self._updates())
+
+    def progress(self, batch: TensorDictBase) -> dict | None:
+        if not self.last:
+            return None
+        return {"eval_return": float(self.last["return"]),
+                "eval_success": float(self.last["success"]), "log_pbar": True}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"next_eval": self.next_eval, "wall_time_s": self.wall_time,
+                "rows": [dict(r) for r in self.recorder.rows]}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.next_eval = int(state_dict["next_eval"])
+        self.elapsed_before = float(state_dict["wall_time_s"])
+        self.start_time = time.time()
+        self.recorder.restore_rows(state_dict["rows"])
+
+    def register(self, trainer: Any, name: str = "evaluation") -> None:
+        self._trainer = trainer
+        trainer.register_op("batch_process", self.on_batch)
+        trainer.register_op("shutdown", self.on_shutdown)
+        trainer.register_op("post_steps_log", self.progress)
+        trainer.register_module(name, self)
+
+
+__all__ = ["BCPretrainHook", "DemoActorStates", "EvaluationHook", "LossLogHook",
+           "ScaleScheduleHook", "ShapingReplayHook", "TargetUpdateHook"]

@@ -1,0 +1,263 @@
+"""rlshape on TorchRL's Trainer: each hook does its job on a real
+``torchrl.trainers.Trainer``; checkpoints are atomic, checksummed and refused
+when corrupted; a NaN loss stops training; identical seeds give identical runs."""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+TINY = ["env.total_frames=600", "env.frames_per_batch=200", "env.updates_per_batch=4",
+        "env.eval_every=200", "env.eval_episodes=1", "potential.epochs=2", "bc.epochs=2",
+        "demos.episodes=2", "td3.hidden=[32]", "td3.batch_size=32", "td3.demo_batch_size=16",
+        "td3.buffer_size=5000", "progress=false", "logger.backends=[csv]", "potential.scale=1.0"]
+
+
+def compose(*overrides: str, name: str = "td3_shaping"):
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(str(ROOT / "recipes" / "config"), version_base="1.3"):
+        return hydra_compose(name, overrides=list(overrides))
+
+
+def build(run_dir: Path, *overrides: str, name: str = "td3_shaping"):
+    from rlshape.trainers import make_shaping_trainer
+
+    defaults = TINY if name == "td3_shaping" else [o.replace("td3.", "sac.") for o in TINY]
+    return make_shaping_trainer(compose(*defaults, *overrides, name=name), run_dir)
+
+
+def metrics(run_dir: Path, drop=("wall_time_s",)) -> list[dict]:
+    with open(run_dir / "metrics.csv") as fh:
+        return [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(fh)]
+
+
+def snapshot(root: Path) -> dict:
+    return {p.relative_to(root).as_posix(): (p.stat().st_mtime_ns, p.read_bytes())
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_hooks_do_their_jobs_on_a_real_trainer(tmp_path):
+    from torchrl.trainers import Trainer
+
+    from rlshape.trainers import ScaleScheduleHook
+
+    run = build(tmp_path)
+    trainer, loss, replay, actor = run.trainer, run.loss, run.replay, run.actor
+    assert isinstance(trainer, Trainer)
+    stepper = trainer.optimization_stepper
+
+    # BC runs at setup, before the first collection; the target actor follows it
+    collected_at_bc = []
+    real_pretrain = run.bc.pretrain
+    run.bc.pretrain = lambda: (collected_at_bc.append(trainer.collected_frames), real_pretrain())
+
+    def targets_follow_bc():
+        for online, target in zip(loss.actor_network_params.values(True, True),
+                                  loss.target_actor_network_params.values(True, True)):
+            assert torch.equal(online.data, target.data)
+    trainer.register_op("setup", targets_follow_bc)
+
+    # the actor batch holds the critic batch's RL states + td3.demo_batch_size demo states
+    sizes, demo_rows = [], []
+    objective = stepper.actor_objective
+    demo_obs = {tuple(o.tolist()) for o in replay.demo_buffer[:]["observation"]}
+
+    def spy(states):
+        sizes.append(states.shape[0])
+        demo_rows.append(sum(tuple(o.tolist()) in demo_obs for o in states["observation"][-16:]))
+        return objective(states)
+    stepper.actor_objective = spy
+
+    # the k_t schedule: once per batch in env steps (recipes), or once per optim step
+    class StepLog:
+        def __init__(self):
+            self.steps = []
+
+        def set_step(self, t):
+            self.steps.append(t)
+    per_batch, per_step = StepLog(), StepLog()
+    ScaleScheduleHook(per_batch).register(trainer)
+    ScaleScheduleHook(per_step, unit="optim_steps").register(trainer)
+
+    run.train()
+    assert collected_at_bc == [0] and run.bc.done
+    assert sizes == [32 + 16] * 6 and all(n == 16 for n in demo_rows)  # delay 2: 6 of 12 updates
+    assert per_batch.steps == [200, 400, 600]
+    assert per_step.steps == list(range(1, 13))
+    assert stepper.num_updates == 12 and trainer.collected_frames == 600
+
+    # Φ(s, a) cached at insertion equals Φ recomputed on the stored pairs
+    stored = replay.buffer[:]
+    with torch.no_grad():
+        phi = loss.potential(stored.select("observation", "action").clone())["potential"]
+    torch.testing.assert_close(stored["potential"], phi)
+    assert len(replay) == 600
+
+    # evaluation rows at 0, 200, 400 (before each batch is learned from) and at the end
+    rows = metrics(tmp_path)
+    assert [int(r["step"]) for r in rows] == [0, 200, 400, 600]
+    assert [int(r["updates"]) for r in rows] == [0, 4, 8, 12]
+
+
+def test_identical_seeds_give_identical_metrics(tmp_path):
+    for name in ("a", "b"):
+        build(tmp_path / name, "checkpoint.every=200").train()
+    assert metrics(tmp_path / "a") == metrics(tmp_path / "b")
+    assert len(metrics(tmp_path / "a")) == 4
+
+
+def test_nan_loss_stops_training_and_keeps_the_last_checkpoint(tmp_path):
+    from rlshape.trainers import NonFiniteLossError, latest_checkpoint, load_checkpoint
+
+    run = build(tmp_path, "checkpoint.every=200")
+    trainer = run.trainer
+
+    def poison(batch):  # a NaN reward in the third batch's critic data
+        if trainer.collected_frames >= 600:
+            batch["next", "reward"][0] = float("nan")
+        return batch
+    trainer.register_op("process_optim_batch", poison)
+    before = None
+    with pytest.raises(NonFiniteLossError, match="loss_qvalue is nan at optimisation step 9"):
+        try:
+            run.train()
+        finally:
+            before = snapshot(tmp_path / "checkpoints")
+    path = latest_checkpoint(tmp_path / "checkpoints")
+    assert path.name == "step_000000400"
+    load_checkpoint(build(tmp_path / "fresh").trainer, path)  # intact and loadable
+    assert snapshot(tmp_path / "checkpoints") == before
+
+
+def test_corrupted_checkpoint_is_refused_and_left_unchanged(tmp_path):
+    from rlshape.trainers import latest_checkpoint, load_checkpoint
+
+    build(tmp_path, "checkpoint.every=200").train()
+    path = latest_checkpoint(tmp_path / "checkpoints")
+    memmaps = sorted(p for p in path.rglob("*.memmap") if p.stat().st_size > 8)
+    target = build(tmp_path / "other").trainer
+
+    flipped = memmaps[0]
+    data = bytearray(flipped.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    flipped.write_bytes(bytes(data))
+    before = snapshot(path)
+    with pytest.raises(ValueError, match=f"checkpoint file {flipped} is corrupted"):
+        load_checkpoint(target, path)
+    assert snapshot(path) == before
+
+    truncated = memmaps[-1]
+    truncated.write_bytes(truncated.read_bytes()[:2])
+    data[len(data) // 2] ^= 0x01
+    flipped.write_bytes(bytes(data))  # repaired
+    before = snapshot(path)
+    with pytest.raises(ValueError, match=f"checkpoint file {truncated} is truncated"):
+        load_checkpoint(target, path)
+    assert snapshot(path) == before
+
+    (path / "checksums.json").write_text("{}")
+    with pytest.raises(ValueError, match="checksums.json is corrupted"):
+        load_checkpoint(target, path)
+
+
+def test_a_kill_during_a_checkpoint_write_leaves_the_previous_one(tmp_path, monkeypatch):
+    from rlshape.trainers import checkpoint as ckpt
+
+    run = build(tmp_path, "checkpoint.every=200")
+    trainer = run.trainer
+    real = ckpt.record_files
+
+    class Killed(BaseException):
+        pass
+
+    def dies_at_400(root, **kwargs):
+        out = real(root, **kwargs)
+        if trainer.collected_frames == 400:  # the components are written, not yet published
+            raise Killed
+        return out
+    monkeypatch.setattr(ckpt, "record_files", dies_at_400)
+    with pytest.raises(Killed):
+        run.train()
+    directory = tmp_path / "checkpoints"
+    assert [p.name for p in directory.iterdir() if p.name.startswith(".step_000000400")]
+    assert json.loads((directory / "latest.json").read_text())["step"] == 200
+    fresh = build(tmp_path / "fresh")
+    ckpt.load_checkpoint(fresh.trainer, ckpt.latest_checkpoint(directory))
+    assert fresh.trainer.collected_frames == 200 and fresh.trainer.optimization_stepper.num_updates == 4
+    assert [int(r["step"]) for r in fresh.recorder.rows] == [0]
+
+
+def test_sac_trainer_resumes_in_process(tmp_path):
+    run = build(tmp_path, "checkpoint.every=400", name="sac_shaping")
+    run.train()
+    reference = metrics(tmp_path, drop=("wall_time_s", "alpha"))
+    (tmp_path / "summary.json").unlink()
+    resumed = build(tmp_path, "checkpoint.every=400", "resume=true", name="sac_shaping")
+    assert resumed.resumed_from.name == "step_000000400"
+    summary = resumed.train()
+    rows = metrics(tmp_path, drop=("wall_time_s", "alpha"))
+    assert [int(r["step"]) for r in rows] == [0, 200, 400, 600]
+    assert rows[:2] == reference[:2]  # up to the checkpoint (later: fresh eval episodes)
+    assert summary["env_steps"] == 600 and summary["updates"] == 12
+
+
+def test_checkpoint_every_must_be_positive():
+    from rlshape.runs import validate_config
+
+    for bad in (0, -5):
+        with pytest.raises(ValueError, match=f"checkpoint.every={bad} must be a positive"):
+            validate_config(compose(f"checkpoint.every={bad}"), 1000)
+    validate_config(compose("checkpoint.every=1000"), 1000)
+
+
+def test_signals_then_sigkill_then_resume_each_eval_row_once(tmp_path):
+    """SIGTERM: checkpoint after the batch, exit 143. Resumed, then SIGKILL after a
+    newer checkpoint. Resumed again: the run ends at its budget with every
+    evaluation row exactly once."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    env = {**os.environ, "RL_WARNINGS": "False", "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, str(ROOT / "recipes" / "td3_shaping.py"), f"hydra.run.dir={tmp_path}",
+           *[o for o in TINY if not o.startswith("env.total_frames")],
+           "env.total_frames=2000", "checkpoint.every=200"]
+    latest = tmp_path / "checkpoints" / "latest.json"
+
+    def run_until(extra, sig, past_step):
+        proc = subprocess.Popen(cmd + extra, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        while proc.poll() is None:
+            try:
+                if json.loads(latest.read_text())["step"] > past_step:
+                    break
+            except (FileNotFoundError, json.JSONDecodeError, KeyError):
+                pass
+            time.sleep(0.01)
+        proc.send_signal(sig)
+        out, _ = proc.communicate(timeout=300)
+        return proc.returncode, out
+
+    rc, out = run_until([], signal.SIGTERM, 0)
+    assert rc == 128 + signal.SIGTERM, out[-2000:]
+    stopped = json.loads(latest.read_text())["step"]
+    assert "SIGTERM: saving a checkpoint" in out and not (tmp_path / "summary.json").exists()
+    rc, out = run_until(["resume=true"], signal.SIGKILL, stopped)
+    assert rc == -signal.SIGKILL, out[-2000:]
+    assert f"resumed from {latest.parent / f'step_{stopped:09d}'}" in out
+    assert not (tmp_path / "summary.json").exists()
+    proc = subprocess.run(cmd + ["resume=true"], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["env_steps"] == 2000 and summary["updates"] == 40
+    assert [int(r["step"]) for r in metrics(tmp_path)] == list(range(0, 2001, 200))
