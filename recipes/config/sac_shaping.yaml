@@ -8,6 +8,12 @@ defaults:
 seed: 0
 device: auto
 progress: true
+resume: false            # true: continue the run in hydra.run.dir from its latest checkpoint (same command)
+deterministic: false     # true: torch.use_deterministic_algorithms (CUDA); CPU runs repeat exactly without it
+checkpoint:
+  every: null            # env steps between checkpoints in <run dir>/checkpoints; null: only on SIGINT/SIGTERM
+  keep: 2                # newest checkpoints kept
+  on_signal: true        # SIGINT/SIGTERM: checkpoint after the current batch, then stop (exit 130/143)
 
 demos:
   episodes: ${env.demo_episodes}

@@ -12,6 +12,12 @@ device: auto             # auto = CUDA when present
 progress: true
 skip_done: false         # true: a run folder that already has summary.json is not rerun (harness resume)
 diagnostics: true        # log ∇Q̃, ∇Φ at π(s) and the drift from the demos (diag/* in metrics.csv)
+resume: false            # true: continue the run in hydra.run.dir from its latest checkpoint (same command)
+deterministic: false     # true: torch.use_deterministic_algorithms (CUDA); CPU runs repeat exactly without it
+checkpoint:
+  every: null            # env steps between checkpoints in <run dir>/checkpoints; null: only on SIGINT/SIGTERM
+  keep: 2                # newest checkpoints kept
+  on_signal: true        # SIGINT/SIGTERM: checkpoint after the current batch, then stop (exit 130/143)
 
 demos:
   episodes: ${env.demo_episodes}
