@@ -107,8 +107,12 @@ def test_hooks_do_their_jobs_on_a_real_trainer(tmp_path):
 
 
 def test_identical_seeds_give_identical_metrics(tmp_path):
-    for name in ("a", "b"):
-        build(tmp_path / name, "checkpoint.every=200").train()
+    build(tmp_path / "a", "checkpoint.every=200").train()
+    try:  # the flag changes nothing on CPU
+        build(tmp_path / "b", "checkpoint.every=200", "deterministic=true").train()
+        assert torch.are_deterministic_algorithms_enabled()
+    finally:
+        torch.use_deterministic_algorithms(False)
     assert metrics(tmp_path / "a") == metrics(tmp_path / "b")
     assert len(metrics(tmp_path / "a")) == 4
 
@@ -116,6 +120,9 @@ def test_identical_seeds_give_identical_metrics(tmp_path):
 def test_nan_loss_stops_training_and_keeps_the_last_checkpoint(tmp_path):
     from rlshape.trainers import NonFiniteLossError, latest_checkpoint, load_checkpoint
 
+    import signal
+
+    sigint_before = signal.getsignal(signal.SIGINT)
     run = build(tmp_path, "checkpoint.every=200")
     trainer = run.trainer
 
@@ -125,13 +132,15 @@ def test_nan_loss_stops_training_and_keeps_the_last_checkpoint(tmp_path):
         return batch
     trainer.register_op("process_optim_batch", poison)
     before = None
-    with pytest.raises(NonFiniteLossError, match="loss_qvalue is nan at optimisation step 9"):
+    with pytest.raises(NonFiniteLossError, match="loss_qvalue is nan at optimisation step 9 "
+                       r"\(env step 600\).*last checkpoint is intact: .*step_000000400"):
         try:
             run.train()
         finally:
             before = snapshot(tmp_path / "checkpoints")
     path = latest_checkpoint(tmp_path / "checkpoints")
     assert path.name == "step_000000400"
+    assert signal.getsignal(signal.SIGINT) is sigint_before  # the handlers are put back
     load_checkpoint(build(tmp_path / "fresh").trainer, path)  # intact and loadable
     assert snapshot(tmp_path / "checkpoints") == before
 

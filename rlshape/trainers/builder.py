@@ -59,7 +59,7 @@ from rlshape.trainers.hooks import (
     ShapingReplayHook,
     TargetUpdateHook,
 )
-from rlshape.trainers.steppers import ShapingSACStepper, ShapingTD3Stepper
+from rlshape.trainers.steppers import NonFiniteLossError, ShapingSACStepper, ShapingTD3Stepper
 
 
 @dataclass
@@ -99,7 +99,13 @@ class ShapingRun:
             return self.recorder.finish({"env_steps": 0, "updates": 0,
                                          "wall_time_s": self.evaluation.wall_time},
                                         title=f"BC on {cfg.env.name}, seed {cfg.seed}")
-        self.trainer.train()
+        try:
+            self.trainer.train()
+        except NonFiniteLossError as err:
+            last = latest_checkpoint(self.checkpointing.directory)
+            raise NonFiniteLossError(f"{err}: {last if last else 'none was written'}") from err
+        finally:  # also when the Trainer raised before its shutdown hooks
+            self.checkpointing.restore_signals()
         if self.signal_received is not None:
             print(f"stopped by signal {self.signal_received} at "
                   f"{self.trainer.collected_frames} env steps; checkpoint "

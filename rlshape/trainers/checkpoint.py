@@ -150,7 +150,7 @@ class CheckpointHook(TrainerHookBase):
 
     def _handler(self, signum: int, frame: Any) -> None:
         if self.signal_received is not None:  # a second signal: stop now
-            self._restore_signals()
+            self.restore_signals()
             raise KeyboardInterrupt
         self.signal_received = signum
         print(f"\n{signal.Signals(signum).name}: saving a checkpoint after this batch, then "
@@ -162,7 +162,8 @@ class CheckpointHook(TrainerHookBase):
             for signum in (signal.SIGINT, signal.SIGTERM):
                 self._previous[signum] = signal.signal(signum, self._handler)
 
-    def _restore_signals(self) -> None:
+    def restore_signals(self) -> None:
+        """Put back the SIGINT / SIGTERM handlers found at setup (idempotent)."""
         for signum, previous in self._previous.items():
             signal.signal(signum, previous)
         self._previous.clear()
@@ -191,7 +192,7 @@ class CheckpointHook(TrainerHookBase):
         self._trainer = trainer
         trainer.register_op("setup", self._install_signals)
         trainer.register_op("post_steps", self)
-        trainer.register_op("shutdown", self._restore_signals)
+        trainer.register_op("shutdown", self.restore_signals)
         trainer.register_module("rng", GlobalRNGState())
         trainer.register_module(name, self)
 

@@ -34,8 +34,8 @@ def check_finite(name: str, value: torch.Tensor, step: int, frames: int) -> None
     if not bool(torch.isfinite(value).all()):
         raise NonFiniteLossError(
             f"{name} is {value.detach().flatten()[0].item()} at optimisation step {step} "
-            f"(env step {frames}): training stopped; the weights were not updated with "
-            "it, and the last checkpoint written before it is intact")
+            f"(env step {frames}): training stopped before it reached the weights; the "
+            "last checkpoint is intact")
 
 
 def _default_states(keys: list) -> Callable[[TensorDictBase], TensorDictBase]:
