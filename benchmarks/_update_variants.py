@@ -8,7 +8,8 @@ with ``.step()`` = one update, on fixed batches).
 * ``plain_*``: a hand-written PyTorch update (CleanRL style: ``nn.Sequential``
   nets, two critics, ``torch.optim.Adam`` defaults, ``lerp_`` soft updates);
 * ``rlshape_*``: the library's path as the recipes' steppers run it
-  (``rlshape.trainers.steppers``): ``FusedTD3Loss`` / ``PotentialShapingLoss`` with
+  (``rlshape.trainers.steppers``): ``FusedTD3Loss`` / ``FusedSACLoss`` /
+  ``PotentialShapingLoss`` with
   Φ cached at insertion, ``rlshape.optim.make_adam``, soft update once per epoch
   (here: after every actor update, like the references, so the work is the same).
 """
@@ -25,7 +26,7 @@ from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss, group_optimizers
 
 from rlshape.data import actor_states
 from rlshape.models import make_critic, make_sac_actor, make_td3_actor
-from rlshape.objectives import FusedTD3Loss, PotentialShapingLoss
+from rlshape.objectives import FusedSACLoss, FusedTD3Loss, PotentialShapingLoss
 from rlshape.optim import make_adam
 
 HIDDEN = (256, 256, 256)
@@ -186,13 +187,13 @@ class RlshapeSAC:
     demo states with a potential), temperature, soft update."""
 
     def __init__(self, obs_dim: int, act_dim: int, batch: TensorDict, *, potential=None,
-                 demo_states: TensorDict | None = None) -> None:
+                 demo_states: TensorDict | None = None, fused: bool = True) -> None:
         torch.manual_seed(0)
         spec = Bounded(-1.0, 1.0, (act_dim,))
         kwargs = dict(actor_network=make_sac_actor(obs_dim, spec, HIDDEN),
                       qvalue_network=make_critic(obs_dim, act_dim, HIDDEN),
-                      loss_function="l2", num_qvalue_nets=2, action_spec=spec)
-        self.loss = (SACLoss(**kwargs) if potential is None
+                      loss_function="l2", num_qvalue_nets=2, action_spec=spec, fused=fused)
+        self.loss = (FusedSACLoss(**kwargs) if potential is None
                      else PotentialShapingLoss(SACLoss, potential=potential, **kwargs))
         self.loss.make_value_estimator(gamma=0.95)
         self.optim_critic = make_adam(self.loss.qvalue_network_params.values(True, True), lr=1e-3)

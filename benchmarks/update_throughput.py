@@ -15,7 +15,8 @@ twin critics, policy delay 2, soft update after each actor update):
   (fused loss, default Adam); opt-in ``optin_td3_nf2_distilled``: the NF K=2
   ensemble distilled into a [256, 256] MLP (``DistilledPotential``, never a default);
 * SAC: the same list with ``SACLoss`` (``sota-implementations/sac`` update for the
-  reference).
+  reference; ``FusedSACLoss`` for rlshape without a potential) and
+  ``ablation_sac_unfused`` (TorchRL's vmap, make_adam).
 
 Also measured, interleaved with the variants so the machine's load hits all alike:
 the fp32 GEMM rate (``[384, 256] @ [256, 256]``, the update's dominant shape) and,
@@ -117,6 +118,7 @@ def variants(obs_dim: int, act_dim: int, algos: list[str]) -> dict:
         for k, p in pots.items():
             out[f"rlshape_sac_{k}"] = RlshapeSAC(obs_dim, act_dim, cached[k], potential=p,
                                                  demo_states=demo_states)
+        out["ablation_sac_unfused"] = RlshapeSAC(obs_dim, act_dim, batch, fused=False)
     return out
 
 

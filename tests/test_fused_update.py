@@ -120,14 +120,43 @@ def test_uncovered_critic_falls_back_to_torchrl_code_exactly():
         torch.testing.assert_close(b[key], a[key], rtol=0, atol=0)
 
 
-def test_fused_option_is_refused_for_sac():
+@pytest.mark.parametrize("kind,num_q", [("sac", 2), ("sac", 3), ("sac-v1", 2)])
+@pytest.mark.parametrize("batch", [(12,), (6, 5)], ids=["1d", "2d"])
+def test_fused_sac_critic_calls_match_the_stock_loss(kind, num_q, batch):
+    from rlshape.objectives.fused_sac import FusedCriticCall
+
+    stock, shaped = build_pair("sac", version=1 if kind == "sac-v1" else 2, num_q=num_q,
+                               fused=True)
+    assert isinstance(shaped.__dict__["_vmap_qnetworkN0"].fn, FusedCriticCall)
+    assert_close_runs(stock, shaped, make_data(batch))
+
+
+def test_fused_sac_with_a_real_potential_and_without_one():
     from torchrl.objectives import SACLoss
 
+    from rlshape.objectives import FusedSACLoss
+
+    potential = linear_potential([0.3, -0.2, 0.5, 1.0, -0.7], 0.1)
+    _, unfused = build_pair("sac", potential=potential, fused=False)
+    _, fused = build_pair("sac", potential=potential, fused=True)
+    assert_close_runs(unfused, fused, make_data((10,)))
     actor, critic = make_nets("sac")
-    with pytest.raises(ValueError, match="TD3Loss only"):
-        PotentialShapingLoss(SACLoss, actor_network=actor, qvalue_network=critic,
-                             potential=linear_potential([0.0] * 5, 0.0), fused=True,
-                             **base_kwargs("sac"))
+    stock = SACLoss(actor_network=actor, qvalue_network=critic, **base_kwargs("sac"))
+    mine = FusedSACLoss(actor_network=actor, qvalue_network=critic, **base_kwargs("sac"))
+    mine.load_state_dict(stock.state_dict())
+    for loss in (stock, mine):
+        loss.make_value_estimator(gamma=0.9)
+    assert_close_runs(stock, mine, make_data((9,)))
+
+
+def test_fused_option_is_refused_for_other_losses():
+    from torchrl.objectives import DDPGLoss
+
+    actor, critic = make_nets("td3")
+    with pytest.raises(ValueError, match="TD3Loss and SACLoss"):
+        PotentialShapingLoss(DDPGLoss, actor_network=actor, value_network=critic,
+                             qvalue_network=critic, potential=linear_potential([0.0] * 5, 0.0),
+                             fused=True)
 
 
 # ------------------------------------------------------------------ potentials

@@ -2,6 +2,7 @@
 hybrid TD3+BC(λ) / Q-filter baselines."""
 from rlshape.objectives.diagnostics import actor_diagnostics
 from rlshape.objectives.bc import bc_mse_loss, bc_nll_loss, pretrain_bc
+from rlshape.objectives.fused_sac import FusedSACLoss
 from rlshape.objectives.fused_td3 import FusedTD3Loss
 from rlshape.objectives.hybrid import td3_bc_actor_loss
 from rlshape.objectives.shaping import (
@@ -18,6 +19,7 @@ __all__ = [
     "ShapedTD3Loss",
     "ShapedSACLoss",
     "FusedTD3Loss",
+    "FusedSACLoss",
     "evaluate_potential",
     "pretrain_bc",
     "bc_mse_loss",

@@ -112,6 +112,26 @@ class MLPPlan:
         return x.transpose(-1, -2).reshape(*shape, x.shape[-2])
 
 
+@torch.no_grad()
+def probe_critic(plan: MLPPlan, critic: TensorDictModuleBase, params0: TensorDictBase) -> bool:
+    """Whether ``plan`` with the first copy's parameters ``params0`` reproduces the
+    critic module on random inputs (split over its in_keys, which it concatenates)."""
+    try:
+        g = torch.Generator().manual_seed(1)
+        ref = next(iter(params0.values(True, True)))
+        n = len(critic.in_keys)
+        sizes = [plan.in_features - n + 1] + [1] * (n - 1)
+        if sizes[0] < 1:
+            return False
+        xs = [torch.randn(5, s, generator=g).to(ref) for s in sizes]
+        with params0.to_module(critic):
+            theirs = critic(_td(dict(zip(critic.in_keys, xs)), [5])).get(critic.out_keys[0])
+        mine = plan(params0, torch.cat(xs, -1), copies=False)
+        return mine.shape == theirs.shape and bool(torch.allclose(mine, theirs, atol=1e-5, rtol=1e-4))
+    except Exception:  # any structure the plan misreads: the caller keeps TorchRL's code
+        return False
+
+
 class ActorPlan:
     """A deterministic actor as MLP / tanh-onto-bounds steps from one key."""
 
@@ -204,19 +224,10 @@ class FusedTD3:
                     self.tensor_keys.action)
             if not torch.allclose(actor(self.actor_network_params, obs), theirs, atol=1e-5, rtol=1e-4):
                 return False
-            n = len(critic.in_keys)
-            sizes = [plan.in_features - n + 1] + [1] * (n - 1)
-            if sizes[0] < 1:
-                return False
-            xs = [torch.randn(5, s, generator=g).to(ref) for s in sizes]
-            params = self.qvalue_network_params.get(prefix) if prefix else self.qvalue_network_params
-            params0 = params[0]
-            with params0.to_module(critic):
-                theirs = critic(_td(dict(zip(critic.in_keys, xs)), [5])).get(critic.out_keys[0])
-            mine = plan(params0, torch.cat(xs, -1), copies=False)
-            return mine.shape == theirs.shape and bool(torch.allclose(mine, theirs, atol=1e-5, rtol=1e-4))
         except Exception:  # any structure the plan misreads: the base code runs
             return False
+        params = self.qvalue_network_params.get(prefix) if prefix else self.qvalue_network_params
+        return probe_critic(plan, critic, params[0])
 
     # -- Φ (none here) ----------------------------------------------------------
     def _potential_at(self, inputs: dict, batch: torch.Size, cached: Tensor | None) -> Tensor | None:
@@ -347,12 +358,15 @@ def _td(values: dict, batch: list) -> TensorDictBase:
 
 
 def fused_option(value: Any, base_loss_cls: type) -> bool:
-    """Resolve the ``fused`` argument: ``None`` (auto) is on for TD3."""
+    """Resolve the ``fused`` argument: ``None`` (auto) is on for TD3 and SAC."""
+    from torchrl.objectives import SACLoss
+
+    supported = issubclass(base_loss_cls, (TD3Loss, SACLoss))
     if value is None:
-        return issubclass(base_loss_cls, TD3Loss)
-    if value and not issubclass(base_loss_cls, TD3Loss):
-        raise ValueError(f"fused=True is implemented for TD3Loss only, not {base_loss_cls.__name__}; "
-                         "pass fused=None or False")
+        return supported
+    if value and not supported:
+        raise ValueError(f"fused=True is implemented for TD3Loss and SACLoss, not "
+                         f"{base_loss_cls.__name__}; pass fused=None or False")
     return bool(value)
 
 

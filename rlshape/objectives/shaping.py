@@ -53,6 +53,7 @@ from rlshape.objectives.shaped_critic import (
     composite_action_error,
     potential_name,
 )
+from rlshape.objectives.fused_sac import fuse_critic_calls
 from rlshape.objectives.fused_td3 import FusedTD3, _td, fused_option
 from rlshape.potentials.base import PotentialBase
 from rlshape.schedules import Schedule, make_schedule
@@ -108,10 +109,11 @@ class PotentialShapingLoss(LossModule):
         potential_keys: ``{potential in_key: batch key}`` (see above).
         example_data: optional batch of the loss's input data (e.g. a replay
             sample) on which Φ is evaluated at construction to check its shape.
-        fused: TD3 only: compute ``value_loss`` / ``actor_loss`` as batched tensor
-            code (:class:`~rlshape.objectives.fused_td3.FusedTD3`: same losses and
-            gradients to float rounding, several times less overhead); ``None``
-            (default) = on for TD3, off for SAC; ``False`` runs TorchRL's code.
+        fused: TD3: compute ``value_loss`` / ``actor_loss`` as batched tensor code
+            (:class:`~rlshape.objectives.fused_td3.FusedTD3`); SAC: run the critic
+            copies as one batched computation in place of TorchRL's vmap
+            (:class:`~rlshape.objectives.fused_sac.FusedCriticCall`). Same losses and
+            gradients to float rounding. ``None`` (default): on; ``False``: TorchRL's code.
         **base_kwargs: passed unchanged to ``base_loss_cls`` (``action_spec``,
             ``policy_noise``, ``loss_function``, ``num_qvalue_nets``, …).
     """
@@ -210,6 +212,9 @@ class PotentialShapingLoss(LossModule):
         vmap (same values, slower) and a RuntimeWarning says so —
         ``tests/test_torchrl_parity.py`` fails on it."""
         super()._make_vmap()
+        if isinstance(self, SACLoss) and self.__dict__.get("fused"):  # one baddbmm per layer
+            fuse_critic_calls(self, self.qvalue_network.critic, ("critic",), self._shared,
+                              self.cache_key)
         calls = vmapped_critic_calls(self)
         missing = [name for name, _ in calls if not callable(self.__dict__.get(name))]
         if missing:
