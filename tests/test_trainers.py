@@ -106,6 +106,24 @@ def test_hooks_do_their_jobs_on_a_real_trainer(tmp_path):
     assert [int(r["updates"]) for r in rows] == [0, 4, 8, 12]
 
 
+def test_nstep_replay_hook_mixes_and_clears_the_nstep_buffer(tmp_path):
+    run = build(tmp_path, "env.nstep=3")
+    trainer, replay = run.trainer, run.replay
+    steps, sizes = [], []
+
+    def record(batch):
+        steps.append(int(batch["steps_to_next_obs"].max()))
+        sizes.append(batch.shape[0])
+        return batch
+    trainer.register_op("process_optim_batch", record)
+    trainer.register_op("post_steps", lambda: sizes.append(len(replay.nstep_buffer)))
+    run.train()
+    # each critic batch: 1-step rows, n-step rows (up to 3 steps), demo transitions;
+    # Bⁿ is emptied after every batch's updates (Algorithm 2 line 23)
+    assert steps == [3] * 12
+    assert sizes == ([32] * 4 + [0]) * 3
+
+
 def test_identical_seeds_give_identical_metrics(tmp_path):
     build(tmp_path / "a", "checkpoint.every=200").train()
     try:  # the flag changes nothing on CPU

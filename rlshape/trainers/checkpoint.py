@@ -23,6 +23,11 @@ directories are removed by the next save. Loading copies every recorded file
 into a private directory, reading each one read-only and checking its size and
 checksum (the files on disk are never written to); a mismatch raises
 ``ValueError`` naming the file.
+
+Not in a checkpoint: the envs' internal state (a resumed run starts new
+episodes, and its evaluation env restarts from its seed) and the last frames
+the n-step transform holds back until the next ``extend``. A resumed run thus
+continues from the checkpoint but is not bit-identical to an uninterrupted one.
 """
 from __future__ import annotations
 
