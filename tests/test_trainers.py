@@ -106,6 +106,49 @@ def test_hooks_do_their_jobs_on_a_real_trainer(tmp_path):
     assert [int(r["updates"]) for r in rows] == [0, 4, 8, 12]
 
 
+def test_shaping_added_to_a_hand_built_trainer():
+    """The README's library example: rlshape hooks on a user's own Trainer."""
+    from torchrl.collectors import Collector
+    from torchrl.objectives import SoftUpdate, TD3Loss
+    from torchrl.trainers import Trainer
+
+    from rlshape.data import ShapingReplay
+    from rlshape.envs import expert_demos, make_env
+    from rlshape.models import make_critic, make_exploration_policy, make_td3_actor
+    from rlshape.objectives import PotentialShapingLoss
+    from rlshape.trainers import (DemoActorStates, ScaleScheduleHook, ShapingReplayHook,
+                                  ShapingTD3Stepper, TargetUpdateHook)
+    from helpers import linear_potential
+
+    torch.manual_seed(0)
+    env, demos = make_env("reach2d"), expert_demos("reach2d", 2)
+    phi = linear_potential([0.0, 0.0, 1.0, 1.0])
+    actor, critic = make_td3_actor(2, env.action_spec_unbatched, [32]), make_critic(2, 2, [32])
+    loss = PotentialShapingLoss(TD3Loss, actor_network=actor, qvalue_network=critic,
+                                potential=phi, action_spec=env.action_spec_unbatched,
+                                scale=lambda t: 1.0 - t / 1000)
+    loss.make_value_estimator(gamma=0.95)
+    replay = ShapingReplay(10_000, 32, gamma=0.95, demos=demos, demo_batch_size=16,
+                           potential=phi)
+    stepper = ShapingTD3Stepper(loss, torch.optim.Adam(loss.actor_network_params.values(True, True)),
+                                torch.optim.Adam(loss.qvalue_network_params.values(True, True)))
+    collector = Collector(env, make_exploration_policy(actor, env.action_spec_unbatched),
+                          frames_per_batch=200, total_frames=400,
+                          auto_register_policy_transforms=True)
+    trainer = Trainer(collector=collector, total_frames=400, frame_skip=1,
+                      optim_steps_per_batch=4, loss_module=loss, optimization_stepper=stepper,
+                      progress_bar=False)
+    ShapingReplayHook(replay).register(trainer)
+    DemoActorStates(replay, actor.in_keys).register(trainer)
+    ScaleScheduleHook(loss).register(trainer)
+    TargetUpdateHook(SoftUpdate(loss, tau=0.05)).register(trainer)
+    trainer.train()
+    assert stepper.num_updates == 8 and len(replay) == 400
+    assert loss.scale == pytest.approx(0.6)  # k_t at t = 400 env steps
+    stored = replay.buffer[:]
+    torch.testing.assert_close(stored["potential"], stored["action"].sum(-1, keepdim=True))
+
+
 def test_nstep_replay_hook_mixes_and_clears_the_nstep_buffer(tmp_path):
     run = build(tmp_path, "env.nstep=3")
     trainer, replay = run.trainer, run.replay
