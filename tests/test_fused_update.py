@@ -224,7 +224,7 @@ def test_make_adam_picks_a_multi_tensor_kernel_and_refuses_nothing_to_train():
 def test_distilled_potential_approximates_its_teacher_and_is_opt_in():
     from rlshape.potentials import DistilledPotential
 
-    teacher = _members("gan", 1).members[0]
+    teacher = _members("gan", 2)  # an ensemble (members own the normalisers)
     demos = _demos()
     student = DistilledPotential.distill(teacher, demos, samples=600, epochs=40,
                                          hidden_features=(32, 32))

@@ -95,10 +95,12 @@ class DistilledPotential(PotentialBase):
         if samples < 10 or epochs < 1 or batch_size < 1 or not 0 < val_fraction < 1:
             raise ValueError("need samples >= 10, epochs >= 1, batch_size >= 1, 0 < val_fraction < 1")
         obs, act = check_demos(demos, teacher.observation_dim, teacher.action_dim)
-        ref = teacher.normalizer.obs_loc
+        norm = getattr(teacher, "normalizer", None)  # an ensemble's members own theirs
+        norm = norm if norm is not None else teacher.members[0].normalizer
+        ref = norm.obs_loc
         obs, act = obs.to(ref), act.to(ref)
         student = cls(teacher.observation_dim, teacher.action_dim,
-                      hidden_features=hidden_features, clip=teacher.normalizer.clip).to(ref)
+                      hidden_features=hidden_features, clip=norm.clip).to(ref)
         student.normalizer.fit(obs, act)
         g = torch.Generator().manual_seed(seed)
         idx = torch.randint(obs.shape[0], (samples,), generator=g)
