@@ -250,3 +250,21 @@ def test_lazy_actor_metadata_is_the_value_at_call_time():
     assert list(meta) == ["state_action_value_actor"]
     torch.testing.assert_close(meta["state_action_value_actor"],
                                meta_stock["state_action_value_actor"], **TOL)
+
+
+def test_fused_td3_with_the_recipe_networks_and_asymmetric_bounds():
+    from torchrl.data import Bounded
+
+    from rlshape.models import make_critic, make_td3_actor
+
+    spec = Bounded(torch.tensor([-2.0, 0.0]), torch.tensor([1.0, 0.5]), (2,))
+    torch.manual_seed(0)
+    actor, critic = make_td3_actor(OBS, spec, (16, 16)), make_critic(OBS, ACT, (16, 16))
+    kw = dict(action_spec=spec, loss_function="l2", num_qvalue_nets=2)
+    stock = TD3Loss(actor_network=actor, qvalue_network=critic, **kw)
+    fused = FusedTD3Loss(actor_network=actor, qvalue_network=critic, **kw)
+    fused.load_state_dict(stock.state_dict())
+    for loss in (stock, fused):
+        loss.make_value_estimator(gamma=0.9)
+    assert fused.fused_plan() is not None
+    assert_close_runs(stock, fused, make_data((9,)))

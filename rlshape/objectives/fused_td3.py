@@ -151,8 +151,7 @@ class ActorPlan:
             if isinstance(m, TanhModule):
                 out = m.out_keys[0]
                 name = out if isinstance(out, str) else "_".join(out)
-                steps.append(("tanh", getattr(m, f"{name}_low"), getattr(m, f"{name}_high"),
-                              bool(m.non_trivial), m.clamp))
+                steps.append(("tanh", m, name))  # bounds read at each call (.to() moves them)
             else:
                 plan = MLPPlan.of(m, names)
                 if plan is None:
@@ -167,12 +166,13 @@ class ActorPlan:
             if isinstance(step, MLPPlan):
                 x = step(params, x, copies=False)
                 continue
-            _, low, high, non_trivial, clamp = step
+            _, module, name = step
             x = x.tanh()
-            if clamp:
+            if module.clamp:
                 eps = torch.finfo(x.dtype).resolution
                 x = x.clamp(-1 + eps, 1 - eps)
-            if non_trivial:
+            if module.non_trivial:  # TanhModule's own affine map onto [low, high]
+                low, high = getattr(module, f"{name}_low"), getattr(module, f"{name}_high")
                 x = low + (high - low) * (x + 1) / 2
         return x
 
