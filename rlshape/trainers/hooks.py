@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from pathlib import Path
 from typing import Any, Callable
 
 import torch
@@ -73,16 +74,13 @@ class ShapingReplayHook(TrainerHookBase):
             out["nstep"] = self.replay.nstep_buffer
         return out
 
-    def dump(self, path) -> None:
+    def dump(self, path: str | Path) -> None:
         """Write the RL (and n-step) buffers under ``path`` (memmap storage)."""
-        from pathlib import Path
-
         for name, buffer in self._buffers().items():
             buffer.dump(Path(path) / name)
 
-    def load(self, path) -> None:
-        from pathlib import Path
-
+    def load(self, path: str | Path) -> None:
+        """Read the buffers :meth:`dump` wrote (``ReplayBuffer.load``)."""
         for name, buffer in self._buffers().items():
             buffer.load(Path(path) / name)
 
