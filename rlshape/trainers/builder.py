@@ -33,6 +33,7 @@ from rlshape.data import ShapingReplay
 from rlshape.evaluation import evaluate
 from rlshape.models import make_critic, make_exploration_policy, make_sac_actor, make_td3_actor
 from rlshape.objectives import (
+    FusedSACLoss,
     FusedTD3Loss,
     PotentialShapingLoss,
     actor_diagnostics,
@@ -193,7 +194,7 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
     if potential is not None:
         loss = PotentialShapingLoss(base, potential=potential, scale=schedule, **kwargs)
     else:
-        loss = FusedTD3Loss(**kwargs) if base is TD3Loss else base(**kwargs)  # issue 10
+        loss = (FusedTD3Loss if base is TD3Loss else FusedSACLoss)(**kwargs)  # issue 10
     loss.make_value_estimator(gamma=section.gamma)
     target_updater = SoftUpdate(loss, tau=section.tau)
     optim_actor = make_adam(loss.actor_network_params.values(True, True),
