@@ -66,10 +66,23 @@ def make_critic(
     action_dim: int,
     hidden: Sequence[int] = (256, 256, 256),
     device: torch.device | str = "cpu",
+    layer_norm: bool = False,
 ) -> ValueOperator:
-    """Q(s, a) MLP. Keys: ``"observation"``, ``"action"`` → ``"state_action_value"``."""
+    """Q(s, a) MLP. Keys: ``"observation"``, ``"action"`` → ``"state_action_value"``.
+
+    ``layer_norm``: Linear → LayerNorm → ReLU in every hidden layer (as RLPD's
+    critics, Ball et al. 2023). LayerNorm bounds how far the critic's output can
+    grow away from the data, which is what throws a BC-initialised actor off in the
+    first updates (``benchmarks/results/levers``). Not in the thesis; off by default.
+    The fused update (:mod:`rlshape.objectives.fused_td3`) does not plan LayerNorm
+    layers: such a critic runs through TorchRL's own vmapped call.
+    """
+    if layer_norm and not hidden:
+        raise ValueError("layer_norm=True needs at least one hidden layer")
+    norm = dict(norm_class=nn.LayerNorm,
+                norm_kwargs=[{"normalized_shape": h} for h in hidden]) if layer_norm else {}
     mlp = MLP(in_features=observation_dim + action_dim, out_features=1,
-              num_cells=list(hidden), activation_class=nn.ReLU, device=device)
+              num_cells=list(hidden), activation_class=nn.ReLU, device=device, **norm)
     return ValueOperator(mlp, in_keys=["observation", "action"])
 
 

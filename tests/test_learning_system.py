@@ -271,3 +271,24 @@ def test_demo_critic_fraction_mixes_demo_transitions_with_their_rewards():
                       demos=demos.exclude(("next", "reward")))
     with pytest.raises(ValueError, match="demo_critic_fraction"):
         ShapingReplay(100, 8, gamma=0.9, demos=demos, demo_critic_fraction=1.0)
+
+
+def test_layer_norm_critic_is_bounded_away_from_the_data():
+    """make_critic(layer_norm=True): Linear → LayerNorm → ReLU per hidden layer, so its
+    output stops growing with the input's scale (what keeps a BC-initialised actor
+    from chasing the critic's extrapolation); the plain critic grows linearly."""
+    torch.manual_seed(0)
+    plain = make_critic(3, 2, hidden=(32, 32))
+    normed = make_critic(3, 2, hidden=(32, 32), layer_norm=True)
+    norms = [m for m in normed.module.modules() if isinstance(m, torch.nn.LayerNorm)]
+    assert [m.normalized_shape for m in norms] == [(32,), (32,)]
+    x = torch.randn(64, 5)
+
+    def q(critic, scale):
+        td = TensorDict({"observation": scale * x[:, :3], "action": scale * x[:, 3:]}, [64])
+        return critic(td)["state_action_value"].abs().max().item()
+
+    assert q(normed, 1e4) < 2 * q(normed, 1e2) + 1e-3      # bounded: scale-invariant far out
+    assert q(plain, 1e4) > 50 * q(plain, 1e2)              # linear growth without it
+    with pytest.raises(ValueError, match="hidden layer"):
+        make_critic(3, 2, hidden=(), layer_norm=True)

@@ -39,6 +39,7 @@ sac:
   batch_size: 256
   demo_batch_size: 128
   hidden: [256, 256, 256]
+  critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD); not in the thesis
   actor_lr: 1e-3
   critic_lr: 1e-3
   alpha_lr: 3e-4

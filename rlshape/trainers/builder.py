@@ -180,7 +180,8 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
         actor = make_sac_actor(obs_dim, action_spec, section.hidden, device=device)
         bc_kwargs = dict(criterion="nll", action_low=action_spec.space.low,
                          action_high=action_spec.space.high)
-    critic = make_critic(obs_dim, act_dim, section.hidden, device=device)
+    critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
+                         layer_norm=bool(section.get("critic_layer_norm", False)))
 
     # 4. Loss on the shaped MDP, or the stock loss without a potential
     if algo == "td3":
