@@ -268,3 +268,19 @@ def test_fused_td3_with_the_recipe_networks_and_asymmetric_bounds():
         loss.make_value_estimator(gamma=0.9)
     assert fused.fused_plan() is not None
     assert_close_runs(stock, fused, make_data((9,)))
+
+
+def test_fused_sac_critic_without_the_action():
+    """A critic reading only s still gets Φ(s, a) (fused = unfused to rounding). (A
+    composite action, which the plan cannot concatenate, runs TorchRL's vmapped call:
+    test_torchrl_parity.py::test_composite_actions builds those losses fused.)"""
+    from torchrl.objectives import SACLoss
+
+    actor, _ = make_nets("sac")
+    critic = ValueOperator(MLP(OBS, 1, num_cells=[8]), ["observation"], ["state_action_value"])
+    kw = dict(actor_network=actor, qvalue_network=critic,
+              potential=linear_potential([0.0] * OBS + [1.0, -1.0]))
+    unfused = PotentialShapingLoss(SACLoss, fused=False, **kw)
+    fused = PotentialShapingLoss(SACLoss, **kw)
+    fused.load_state_dict(unfused.state_dict())
+    assert_close_runs(unfused, fused, make_data((8,)))

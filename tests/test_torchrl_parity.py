@@ -223,13 +223,14 @@ def test_critic_without_action_still_sees_phi_of_the_action():
     critic = ValueOperator(MLP(OBS, 1, num_cells=[8]), ["observation"], ["state_action_value"])
     stock = SACLoss(actor_network=actor, qvalue_network=critic)
     zero = PotentialShapingLoss(SACLoss, actor_network=actor, qvalue_network=critic,
-                                potential=zero_potential())
+                                potential=zero_potential(), fused=False)  # exact: TorchRL's code
     with torch.no_grad():
         for name in ("qvalue_network_params", "target_qvalue_network_params"):
             getattr(zero, name)["critic"].update_(getattr(stock, name))
     assert_same(stock, zero, make_data((8,)))
     shaped = PotentialShapingLoss(SACLoss, actor_network=actor, qvalue_network=critic,
-                                  potential=linear_potential([0.0] * OBS + [1.0, -1.0]))
+                                  potential=linear_potential([0.0] * OBS + [1.0, -1.0]),
+                                  fused=False)
     with torch.no_grad():
         shaped.qvalue_network_params.update_(zero.qvalue_network_params)
     grads = []
@@ -285,7 +286,7 @@ def test_composite_actions():
         actor, critic, spec, td = _composite_sac(1)
         stock = SACLoss(actor_network=actor, qvalue_network=critic, action_spec=spec)
         zero = PotentialShapingLoss(SACLoss, actor_network=actor, qvalue_network=critic,
-                                    potential=zero_potential(), action_spec=spec)
+                                    potential=zero_potential(), action_spec=spec, fused=False)
         with torch.no_grad():
             for name in ("qvalue_network_params", "target_qvalue_network_params"):
                 getattr(zero, name)["critic"].update_(getattr(stock, name))

@@ -45,14 +45,19 @@ class FusedCriticCall:
     """
 
     def __init__(self, loss: Any, critic: TensorDictModuleBase, plan: MLPPlan, prefix: tuple,
-                 batched_input: bool, shared: Any = None, cache_key: Any = None) -> None:
+                 batched_input: bool, shared: Any = None, cache_key: Any = None,
+                 fallback: Any = None) -> None:
         self.loss, self.critic, self.plan, self.prefix = loss, critic, plan, prefix
         self.batched_input, self.shared, self.cache_key = batched_input, shared, cache_key
+        self.fallback = fallback  # TorchRL's vmapped call, for inputs the plan cannot take
 
     def __call__(self, tensordict: TensorDictBase, params: TensorDictBase) -> TensorDictBase:
+        inputs = [tensordict.get(k, None) for k in self.critic.in_keys]
+        if not all(isinstance(v, torch.Tensor) for v in inputs):  # e.g. a composite action
+            return self.fallback(tensordict, params)
         p = params.get(self.prefix) if self.prefix else params
         copies = p.batch_size[0]
-        x = torch.cat([tensordict.get(k) for k in self.critic.in_keys], -1)
+        x = torch.cat(inputs, -1)
         batch = tensordict.batch_size if self.batched_input else torch.Size(
             [copies, *tensordict.batch_size])
         if not self.batched_input:
@@ -76,9 +81,9 @@ def fuse_critic_calls(loss: Any, critic: TensorDictModuleBase, prefix: tuple,
     if plan is None or not probe_critic(plan, critic, params[0]):
         return False
     for name, batched in SAC_CALLS:
-        if callable(loss.__dict__.get(name)):
+        if callable(fn := loss.__dict__.get(name)):
             object.__setattr__(loss, name, FusedCriticCall(loss, critic, plan, prefix, batched,
-                                                           shared, cache_key))
+                                                           shared, cache_key, fallback=fn))
     return True
 
 
