@@ -21,6 +21,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import SACLoss
 
+from rlshape.objectives._compat import keys_as_properties_on_bases
 from rlshape.objectives.fused_td3 import MLPPlan, _names, probe_critic
 
 __all__ = ["FusedCriticCall", "FusedSACLoss", "fuse_critic_calls"]
@@ -93,9 +94,7 @@ class FusedSACLoss(SACLoss):
     constructor (``fused=False``: TorchRL's vmap), losses, parameters and ``forward``."""
 
     def __new__(cls, *args: Any, **kwargs: Any):
-        for klass in cls.__mro__[1:]:  # see PotentialShapingLoss.__new__
-            if any(isinstance(klass.__dict__.get(k), (list, tuple)) for k in ("in_keys", "out_keys")):
-                TensorDictModuleBase.__new__(klass)
+        keys_as_properties_on_bases(cls)
         return super().__new__(cls)
 
     def __init__(self, *, fused: bool = True, **kwargs: Any) -> None:

@@ -38,6 +38,8 @@ from torchrl.modules import MLP, TanhModule
 from torchrl.objectives import TD3Loss
 from torchrl.objectives.utils import distance_loss
 
+from rlshape.objectives._compat import keys_as_properties_on_bases
+
 __all__ = ["FusedTD3", "FusedTD3Loss", "MLPPlan", "ActorPlan"]
 
 _ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU, nn.Identity)
@@ -383,9 +385,7 @@ class FusedTD3Loss(FusedTD3, TD3Loss):
     """
 
     def __new__(cls, *args: Any, **kwargs: Any):
-        for klass in cls.__mro__[1:]:  # see PotentialShapingLoss.__new__
-            if any(isinstance(klass.__dict__.get(k), (list, tuple)) for k in ("in_keys", "out_keys")):
-                TensorDictModuleBase.__new__(klass)
+        keys_as_properties_on_bases(cls)
         return super().__new__(cls)
 
     def __init__(self, *, fused: bool = True, **kwargs: Any) -> None:

@@ -43,6 +43,7 @@ from torchrl.data import Composite
 from torchrl.objectives import LossModule, SACLoss, TD3Loss
 
 from rlshape.data.buffers import evaluate_potential
+from rlshape.objectives._compat import keys_as_properties_on_bases
 from rlshape.objectives.shaped_critic import (
     POTENTIAL_ACTION_KEY,
     PotentialOutsideVmap,
@@ -128,12 +129,7 @@ class PotentialShapingLoss(LossModule):
                     f"(TD3Loss or SACLoss), got {base_loss_cls!r}"
                 )
             cls = _shaped_class(base_loss_cls)
-        # TensorDictModuleBase.__new__ turns a class's list ``in_keys``/``out_keys``
-        # (TD3Loss.out_keys) into properties, but only for the class instantiated:
-        # do it for the bases too, or ``select_out_keys`` fails on the subclass.
-        for klass in cls.__mro__[1:]:
-            if any(isinstance(klass.__dict__.get(k), (list, tuple)) for k in ("in_keys", "out_keys")):
-                TensorDictModuleBase.__new__(klass)
+        keys_as_properties_on_bases(cls)
         return super().__new__(cls)
 
     def __init__(
