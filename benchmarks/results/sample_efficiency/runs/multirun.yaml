@@ -6,7 +6,7 @@ hydra:
     subdir: ${env.name}/${demos.quality}/${method_name}/seed${seed}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 1
+    n_jobs: 2
     backend: null
     prefer: processes
     require: null
@@ -123,17 +123,18 @@ hydra:
   overrides:
     hydra:
     - hydra/launcher=joblib
-    - hydra.launcher.n_jobs=1
+    - hydra.launcher.n_jobs=2
     - hydra.sweep.dir=benchmarks/results/sample_efficiency/runs
     - hydra.sweep.subdir=${env.name}/${demos.quality}/${method_name}/seed${seed}
     - hydra.mode=MULTIRUN
     task:
-    - env=reach2d
-    - method=shaping_nf,td3_bc_1e-4,bc,td3
+    - env=peg2d
+    - method=shaping_nf,td3_bc_1e-4
     - demos.quality=suboptimal
-    - seed=0
+    - seed=2
     - skip_done=true
     - progress=false
+    - env.total_frames=40000
   job:
     name: td3_shaping
     chdir: false
@@ -165,7 +166,7 @@ hydra:
     output_dir: ???
     choices:
       method: shaping_nf
-      env: reach2d
+      env: peg2d
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default
@@ -177,25 +178,31 @@ hydra:
       hydra/output: default
   verbose: false
 env:
-  name: reach2d
+  name: peg2d
   kwargs: {}
-  horizon: 20
-  gamma: 0.95
-  optimal_return: -7.0
-  total_frames: 20000
+  horizon: 40
+  gamma: 0.975
+  optimal_return: null
+  total_frames: 40000
   init_random_frames: 0
   frames_per_batch: 200
   updates_per_batch: 40
   nstep: 1
   eval_every: 1000
   eval_episodes: 5
-  demo_episodes: 10
+  demo_episodes: 40
 method_name: shaping_nf
-seed: 0
+seed: 2
 device: auto
 progress: false
 skip_done: true
 diagnostics: true
+resume: false
+deterministic: false
+checkpoint:
+  every: null
+  keep: 2
+  on_signal: true
 demos:
   episodes: ${env.demo_episodes}
   quality: suboptimal
@@ -229,6 +236,7 @@ td3:
   - 256
   - 256
   - 256
+  critic_layer_norm: false
   actor_lr: 0.001
   critic_lr: 0.001
   tau: 0.05
