@@ -129,9 +129,9 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - env=peg2d
-    - method=shaping_nf,td3_bc_1e-4
+    - method=shaping_gan,td3_bc_1e-1
     - demos.quality=suboptimal
-    - seed=2
+    - seed=1
     - skip_done=true
     - progress=false
     - env.total_frames=40000
@@ -192,7 +192,7 @@ env:
   eval_episodes: 5
   demo_episodes: 40
 method_name: shaping_nf
-seed: 2
+seed: 1
 device: auto
 progress: false
 skip_done: true
