@@ -129,7 +129,7 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - env=peg2d
-    - method=shaping_gan,td3_bc_1e-1
+    - method=td3,td3_bc_init
     - demos.quality=suboptimal
     - seed=1
     - skip_done=true
