@@ -25,7 +25,6 @@ import argparse
 import json
 import math
 import time
-import warnings
 from pathlib import Path
 
 import torch
@@ -116,9 +115,8 @@ def main() -> None:
         fit_s = time.time() - start
         # the k that potential.scale=auto would choose (k·Δ = 0.2/(1−γ)); Φ–σ² at any other
         # k is this curve times k, so one fit per η gives the whole (k, η) picture
-        with warnings.catch_warnings(record=True):
-            warnings.simplefilter("always")
-            k = auto_scale(phi, demos, exploration_noise=args.exploration_noise, gamma=gamma)
+        # (auto_scale warns, and keeps k = 1, where Φ does not fall at the noise)
+        k = auto_scale(phi, demos, exploration_noise=args.exploration_noise, gamma=gamma)
         phi.scale = 1.0
         results["variants"][name] = {"fit_s": round(fit_s, 1), "auto_k": round(k, 3),
                                      "curve": shape(phi, demos, SIGMAS)}
