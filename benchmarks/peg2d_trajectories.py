@@ -46,7 +46,10 @@ def load_actor(run_dir: Path, env) -> tuple[Any, dict]:
 
     config = json.loads((run_dir / "summary.json").read_text())["config"]
     obs_dim = env.observation_spec["observation"].shape[-1]
-    actor = make_td3_actor(obs_dim, env.action_spec_unbatched, config["td3"]["hidden"])
+    stats = ((torch.zeros(obs_dim), torch.ones(obs_dim))  # placeholders: loaded below
+             if config["td3"].get("obs_norm") else None)
+    actor = make_td3_actor(obs_dim, env.action_spec_unbatched, config["td3"]["hidden"],
+                           obs_stats=stats)
     actor.load_state_dict(torch.load(run_dir / "actor.pt", map_location="cpu"))
     return actor.eval(), config
 

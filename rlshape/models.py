@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import Sequence
 
+from torch import Tensor
+
 import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torch import nn
@@ -20,21 +22,85 @@ from torchrl.modules import (
 )
 
 
+ObsStats = tuple[Tensor, Tensor]  # (loc, scale) of the observations
+
+
+class Standardized(nn.Module):
+    """``net(clip((x − loc) / scale, ±clip))`` with ``x`` the concatenated inputs.
+
+    The input normalisation of the thesis's original code (HER-style, DESIGN §6):
+    observations standardised with fixed statistics and clipped to ±5 std, so a
+    centimetre matters to the network as much as the spread of the data does (raw
+    gripper positions sit near 1.3 m and vary by a few cm). ``loc``/``scale`` are
+    buffers (saved with ``state_dict``, never trained); action columns get loc 0 and
+    scale 1, i.e. they pass unchanged (actions are already in [−1, 1]). Not in the
+    thesis's text; off by default (``td3.obs_norm``).
+    """
+
+    def __init__(self, net: nn.Module, loc: Tensor, scale: Tensor, clip: float = 5.0) -> None:
+        super().__init__()
+        if loc.shape != scale.shape or loc.ndim != 1:
+            raise ValueError(f"loc and scale must be 1-d and alike, got {tuple(loc.shape)} "
+                             f"and {tuple(scale.shape)}")
+        if not (torch.isfinite(loc).all() and torch.isfinite(scale).all() and (scale > 0).all()):
+            raise ValueError("normalisation statistics must be finite with scale > 0")
+        self.net, self.clip = net, float(clip)
+        self.register_buffer("loc", loc.detach().clone().float())
+        self.register_buffer("scale", scale.detach().clone().float())
+
+    @staticmethod
+    def standardize(x: Tensor, loc: Tensor, scale: Tensor, clip: float) -> Tensor:
+        return ((x - loc) / scale).clamp(-clip, clip)
+
+    def forward(self, *inputs: Tensor) -> Tensor:
+        x = torch.cat(inputs, -1) if len(inputs) > 1 else inputs[0]
+        return self.net(self.standardize(x, self.loc, self.scale, self.clip))
+
+
+def observation_stats(observations: Tensor, std_floor: float = 0.01) -> ObsStats:
+    """Mean and std (floored at ``std_floor``, the original code's 0.01) of
+    ``observations [N, obs_dim]``, e.g. the demonstrations' states."""
+    if observations.ndim != 2 or observations.shape[0] < 2:
+        raise ValueError(f"need [N >= 2, obs_dim] observations, got {tuple(observations.shape)}")
+    if not torch.isfinite(observations).all():
+        raise ValueError("observations contain NaN or inf: cannot normalise with them")
+    obs = observations.detach().float()
+    return obs.mean(0), obs.std(0).clamp_min(std_floor)
+
+
+def _normalized(net: nn.Module, obs_stats: ObsStats | None, observation_dim: int,
+                extra_dim: int = 0) -> nn.Module:
+    if obs_stats is None:
+        return net
+    loc, scale = (t.reshape(-1).float() for t in obs_stats)
+    if loc.shape[0] != observation_dim:
+        raise ValueError(f"obs_stats are for {loc.shape[0]}-d observations, the network "
+                         f"reads {observation_dim}")
+    pad = extra_dim  # action columns of a critic: unchanged
+    loc = torch.cat([loc, loc.new_zeros(pad)])
+    scale = torch.cat([scale, scale.new_ones(pad)])
+    return Standardized(net, loc.to(next(net.parameters()).device),
+                        scale.to(next(net.parameters()).device))
+
+
 def make_td3_actor(
     observation_dim: int,
     action_spec: Bounded,
     hidden: Sequence[int] = (256, 256, 256),
     device: torch.device | str = "cpu",
+    obs_stats: ObsStats | None = None,
 ) -> TensorDictSequential:
     """Deterministic actor ``π(s) ∈ [low, high]``: MLP then a tanh onto the bounds.
 
-    Keys: ``"observation"`` → ``"action"``.
+    Keys: ``"observation"`` → ``"action"``. ``obs_stats`` (loc, scale): the MLP
+    reads standardised observations (:class:`Standardized`).
     """
     action_dim = action_spec.shape[-1]
     mlp = MLP(in_features=observation_dim, out_features=action_dim,
               num_cells=list(hidden), activation_class=nn.ReLU, device=device)
     return TensorDictSequential(
-        TensorDictModule(mlp, in_keys=["observation"], out_keys=["param"]),
+        TensorDictModule(_normalized(mlp, obs_stats, observation_dim),
+                         in_keys=["observation"], out_keys=["param"]),
         TanhModule(in_keys=["param"], out_keys=["action"], spec=action_spec),
     )
 
@@ -44,12 +110,15 @@ def make_sac_actor(
     action_spec: Bounded,
     hidden: Sequence[int] = (256, 256, 256),
     device: torch.device | str = "cpu",
+    obs_stats: ObsStats | None = None,
 ) -> ProbabilisticActor:
-    """Squashed-Gaussian actor (eq 3.11). Keys: ``"observation"`` → ``"action"``."""
+    """Squashed-Gaussian actor (eq 3.11). Keys: ``"observation"`` → ``"action"``.
+    ``obs_stats``: as :func:`make_td3_actor`."""
     action_dim = action_spec.shape[-1]
     mlp = MLP(in_features=observation_dim, out_features=2 * action_dim,
               num_cells=list(hidden), activation_class=nn.ReLU, device=device)
-    net = nn.Sequential(mlp, NormalParamExtractor(scale_mapping="biased_softplus_1.0"))
+    net = nn.Sequential(_normalized(mlp, obs_stats, observation_dim),
+                        NormalParamExtractor(scale_mapping="biased_softplus_1.0"))
     module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
     return ProbabilisticActor(
         module,
@@ -67,6 +136,7 @@ def make_critic(
     hidden: Sequence[int] = (256, 256, 256),
     device: torch.device | str = "cpu",
     layer_norm: bool = False,
+    obs_stats: ObsStats | None = None,
 ) -> ValueOperator:
     """Q(s, a) MLP. Keys: ``"observation"``, ``"action"`` → ``"state_action_value"``.
 
@@ -74,8 +144,9 @@ def make_critic(
     critics, Ball et al. 2023). LayerNorm bounds how far the critic's output can
     grow away from the data, which is what throws a BC-initialised actor off in the
     first updates (``benchmarks/results/levers``). Not in the thesis; off by default.
-    The fused update (:mod:`rlshape.objectives.fused_td3`) does not plan LayerNorm
-    layers: such a critic runs through TorchRL's own vmapped call.
+    The fused update (:mod:`rlshape.objectives.fused_plan`) covers these layers.
+    ``obs_stats`` (loc, scale): the observation columns of the input are
+    standardised (:class:`Standardized`; the action columns pass unchanged).
     """
     if layer_norm and not hidden:
         raise ValueError("layer_norm=True needs at least one hidden layer")
@@ -83,7 +154,8 @@ def make_critic(
                 norm_kwargs=[{"normalized_shape": h} for h in hidden]) if layer_norm else {}
     mlp = MLP(in_features=observation_dim + action_dim, out_features=1,
               num_cells=list(hidden), activation_class=nn.ReLU, device=device, **norm)
-    return ValueOperator(mlp, in_keys=["observation", "action"])
+    return ValueOperator(_normalized(mlp, obs_stats, observation_dim, action_dim),
+                         in_keys=["observation", "action"])
 
 
 def make_exploration_policy(
@@ -111,7 +183,7 @@ def make_exploration_policy(
 
 
 __all__ = ["make_td3_actor", "make_sac_actor", "make_critic", "make_exploration_policy",
-           "make_potential"]
+           "make_potential", "Standardized", "observation_stats"]
 
 
 def make_potential(

@@ -100,11 +100,12 @@ def test_fused_td3_loss_without_potential_matches_torchrl():
 
 
 def test_uncovered_critic_falls_back_to_torchrl_code_exactly():
-    """A critic with a LayerNorm is not an MLP plan: TorchRL's code runs (atol=0)."""
+    """A critic with a layer the plan does not know (Softplus) is not an MLP plan:
+    TorchRL's code runs (atol=0)."""
     actor, _ = make_nets("td3")
     torch.manual_seed(3)
-    critic = ValueOperator(MLP(OBS + ACT, 1, num_cells=[8], norm_class=nn.LayerNorm,
-                               norm_kwargs={"normalized_shape": 8}), ["observation", "action"])
+    critic = ValueOperator(MLP(OBS + ACT, 1, num_cells=[8], activation_class=nn.Softplus),
+                           ["observation", "action"])
     stock = TD3Loss(actor_network=actor, qvalue_network=critic, **base_kwargs("td3"))
     fused = FusedTD3Loss(actor_network=actor, qvalue_network=critic, **base_kwargs("td3"))
     fused.load_state_dict(stock.state_dict())
@@ -284,3 +285,67 @@ def test_fused_sac_critic_without_the_action():
     fused = PotentialShapingLoss(SACLoss, **kw)
     fused.load_state_dict(unfused.state_dict())
     assert_close_runs(unfused, fused, make_data((8,)))
+
+
+def test_standardized_inputs_by_hand_and_bad_statistics():
+    """(x − loc)/scale clipped to ±5 on the concatenated inputs; actions pass."""
+    from rlshape.models import Standardized, make_critic, observation_stats
+
+    seen = []
+    net = Standardized(lambda x: seen.append(x) or x, torch.tensor([1.0, 2.0, 0.0]),
+                       torch.tensor([0.5, 4.0, 1.0]))
+    net(torch.tensor([[2.0, 30.0]]), torch.tensor([[-0.3]]))
+    torch.testing.assert_close(seen[0], torch.tensor([[2.0, 5.0, -0.3]]))  # 28/4 = 7 → 5
+    loc, scale = observation_stats(torch.tensor([[1.0, 5.0], [3.0, 5.0]]))
+    torch.testing.assert_close(loc, torch.tensor([2.0, 5.0]))
+    torch.testing.assert_close(scale, torch.tensor([2.0 ** 0.5, 0.01]))  # constant: the floor
+    critic = make_critic(2, 1, (4,), obs_stats=(loc, scale))
+    torch.testing.assert_close(critic.module.loc, torch.tensor([2.0, 5.0, 0.0]))
+    torch.testing.assert_close(critic.module.scale, torch.tensor([2.0 ** 0.5, 0.01, 1.0]))
+    with pytest.raises(ValueError, match="NaN"):
+        observation_stats(torch.tensor([[1.0, float("nan")], [0.0, 0.0]]))
+    with pytest.raises(ValueError, match="3-d observations"):
+        make_critic(2, 1, (4,), obs_stats=(torch.zeros(3), torch.ones(3)))
+    with pytest.raises(ValueError, match="scale > 0"):
+        Standardized(nn.Identity(), torch.zeros(2), torch.tensor([1.0, 0.0]))
+
+
+@pytest.mark.parametrize("layer_norm", [False, True], ids=["mlp", "layernorm"])
+@pytest.mark.parametrize("kind", ["td3", "sac"])
+def test_fused_update_with_normalised_observations_matches_torchrl(kind, layer_norm):
+    """The fused plan reads Standardized's loc/scale and the LayerNorm weights from
+    the loss's parameters: same losses and gradients as TorchRL's own code."""
+    from torchrl.data import Bounded
+    from torchrl.objectives import SACLoss
+
+    from rlshape.models import make_critic, make_sac_actor, make_td3_actor
+    from rlshape.objectives import FusedSACLoss
+    from rlshape.objectives.fused_sac import FusedCriticCall
+
+    spec = Bounded(-torch.ones(ACT), torch.ones(ACT), (ACT,))
+    stats = (torch.tensor([0.5, -1.0, 2.0]), torch.tensor([0.1, 2.0, 0.01]))  # clip is hit
+    torch.manual_seed(0)
+    make_actor = make_td3_actor if kind == "td3" else make_sac_actor
+    actor = make_actor(OBS, spec, (16, 16), obs_stats=stats)
+    critic = make_critic(OBS, ACT, (16, 16), obs_stats=stats, layer_norm=layer_norm)
+    with torch.no_grad():  # LayerNorm weights away from their 1/0 init
+        for name, p in critic.named_parameters():
+            if "weight" in name and p.ndim == 1 or "bias" in name:
+                p.add_(torch.randn_like(p) * 0.3)
+    stock_cls, fused_cls = (TD3Loss, FusedTD3Loss) if kind == "td3" else (SACLoss, FusedSACLoss)
+    kw = dict(action_spec=spec, loss_function="l2", num_qvalue_nets=2)
+    stock = stock_cls(actor_network=actor, qvalue_network=critic, **kw)
+    fused = fused_cls(actor_network=actor, qvalue_network=critic, **kw)
+    fused.load_state_dict(stock.state_dict())
+    for loss in (stock, fused):
+        loss.make_value_estimator(gamma=0.9)
+    if kind == "td3":
+        assert fused.fused_plan() is not None and fused.fused_plan()[1].norm is not None
+        phi = linear_potential([0.3, -0.2, 0.5, 1.0, -0.7], 0.1)
+        shaped = PotentialShapingLoss(TD3Loss, potential=phi, actor_network=actor,
+                                      qvalue_network=critic, **kw)
+        assert shaped.fused_plan() is not None  # the recipe's shaped update stays fused
+    else:
+        call = fused.__dict__["_vmap_qnetworkN0"]
+        assert isinstance(call, FusedCriticCall) and call.plan.norm is not None
+    assert_close_runs(stock, fused, make_data((9,)))

@@ -40,6 +40,7 @@ sac:
   demo_batch_size: 128
   hidden: [256, 256, 256]
   critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD); not in the thesis
+  obs_norm: false         # true: actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5; the original code); not in the thesis
   actor_lr: 1e-3
   critic_lr: 1e-3
   alpha_lr: 3e-4

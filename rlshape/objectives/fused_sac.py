@@ -4,13 +4,13 @@ TorchRL's ``SACLoss`` evaluates the critic copies through ``vmap`` over
 ``TensorDictParams.to_module`` (``_vmap_qnetworkN0``, and ``_vmap_qnetwork00``
 for SAC v1). :class:`FusedCriticCall` replaces exactly those calls: it reads the
 critic's inputs, runs the critic MLP of every copy with one ``baddbmm`` per layer
-(:class:`~rlshape.objectives.fused_td3.MLPPlan`), adds ``k_t·Φ`` where the shaped
+(:class:`~rlshape.objectives.fused_plan.MLPPlan`), adds ``k_t·Φ`` where the shaped
 loss has put Φ under ``cache_key`` (the total critic ``Q̃_i + k_t·Φ``, eq 3.20), and
 returns ``{state_action_value: [C, *B, 1]}``. Everything else — the actor's
 distribution, ``rsample`` and log-probabilities, the entropy terms, the targets,
 the value estimators, the reductions — is TorchRL's own code, unchanged, so the
 losses and gradients are TorchRL's to float rounding. Critics it does not cover
-(see :class:`~rlshape.objectives.fused_td3.MLPPlan`) keep TorchRL's vmap.
+(see :class:`~rlshape.objectives.fused_plan.MLPPlan`) keep TorchRL's vmap.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import SACLoss
 
 from rlshape.objectives._compat import keys_as_properties_on_bases
-from rlshape.objectives.fused_td3 import MLPPlan, _names, probe_critic
+from rlshape.objectives.fused_plan import MLPPlan, _names, probe_critic
 
 __all__ = ["FusedCriticCall", "FusedSACLoss", "fuse_critic_calls"]
 

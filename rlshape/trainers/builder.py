@@ -31,7 +31,8 @@ from torchrl.trainers import Trainer
 
 from rlshape.data import ShapingReplay
 from rlshape.evaluation import evaluate
-from rlshape.models import make_critic, make_exploration_policy, make_sac_actor, make_td3_actor
+from rlshape.models import (make_critic, make_exploration_policy, make_sac_actor, make_td3_actor,
+                            observation_stats)
 from rlshape.objectives import (
     FusedSACLoss,
     FusedTD3Loss,
@@ -172,16 +173,21 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
     schedule = schedule_from_config(cfg.potential)  # k_t multiplier (§4.4.5)
 
     # 3. Actor and critic; BC initialisation (eq 4.13 / 4.14) runs at the Trainer's setup
+    # obs_norm: inputs standardised with the demos' state statistics (DESIGN §6)
+    stats = observation_stats(demos["observation"]) if section.get("obs_norm", False) else None
     if algo == "td3":
-        actor = make_td3_actor(obs_dim, action_spec, section.hidden, device=device)
+        actor = make_td3_actor(obs_dim, action_spec, section.hidden, device=device,
+                               obs_stats=stats)
         bc_kwargs = dict(criterion="mse", val_fraction=cfg.bc.val_fraction,
                          patience=cfg.bc.patience)
     else:
-        actor = make_sac_actor(obs_dim, action_spec, section.hidden, device=device)
+        actor = make_sac_actor(obs_dim, action_spec, section.hidden, device=device,
+                               obs_stats=stats)
         bc_kwargs = dict(criterion="nll", action_low=action_spec.space.low,
                          action_high=action_spec.space.high)
     critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
-                         layer_norm=bool(section.get("critic_layer_norm", False)))
+                         layer_norm=bool(section.get("critic_layer_norm", False)),
+                         obs_stats=stats)
 
     # 4. Loss on the shaped MDP, or the stock loss without a potential
     if algo == "td3":

@@ -1,0 +1,193 @@
+"""Plans of the fused update: a network as plain batched tensor steps (issue 10).
+
+:class:`MLPPlan` reads a ``TensorDictModule`` over a TorchRL ``MLP`` (or an
+``nn.Sequential``) of ``Linear`` layers, parameter-free activations and
+``LayerNorm`` layers, optionally behind a :class:`~rlshape.models.Standardized`
+input normalisation, as steps into the loss's parameter TensorDict, so that all
+critic copies run as one ``baddbmm`` per layer; :class:`ActorPlan` chains such
+plans and TorchRL's ``TanhModule`` into a deterministic actor. :func:`probe_critic`
+checks a plan against the module it was read from; anything a plan cannot read
+(``None``) or misreads (probe fails) keeps TorchRL's own code.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.utils import NestedKey
+from torch import nn, Tensor
+from torchrl.modules import MLP, TanhModule
+
+from rlshape.models import Standardized
+
+__all__ = ["MLPPlan", "ActorPlan", "probe_critic"]
+
+_ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU, nn.Identity)
+
+
+def _names(root: nn.Module) -> dict[int, tuple[str, ...]]:
+    return {id(m): tuple(n.split(".")) if n else () for n, m in root.named_modules()}
+
+
+def _flatten(seq: nn.Module) -> list[nn.Module] | None:
+    if isinstance(seq, (nn.Linear, nn.LayerNorm)) or isinstance(seq, _ACTIVATIONS):
+        return [seq]
+    if not isinstance(seq, nn.Sequential):
+        return None
+    out: list[nn.Module] = []
+    for layer in seq:
+        sub = _flatten(layer)
+        if sub is None:
+            return None
+        out += sub
+    return out
+
+
+class _LayerNormStep:
+    """``LayerNorm`` over the features of a features-first ``[C, h, N]`` activation."""
+
+    def __init__(self, weight: tuple, bias: tuple, eps: float) -> None:
+        self.weight, self.bias, self.eps = weight, bias, eps
+
+    def __call__(self, params: TensorDictBase, x: Tensor) -> Tensor:
+        h = x.shape[-2]
+        x = nn.functional.layer_norm(x.transpose(-1, -2), (h,), eps=self.eps).transpose(-1, -2)
+        return torch.addcmul(params.get(self.bias).unsqueeze(-1), x,
+                             params.get(self.weight).unsqueeze(-1))
+
+
+class MLPPlan:
+    """A ``TensorDictModule`` over an MLP as ``(weight key, bias key)`` / LayerNorm /
+    activation steps into the loss's parameter TensorDict; inputs are concatenated
+    (as TorchRL's ``MLP`` does)."""
+
+    def __init__(self, steps: list, in_features: int, norm: tuple | None = None) -> None:
+        self.steps, self.in_features, self.norm = steps, in_features, norm
+
+    @classmethod
+    def of(cls, module: TensorDictModuleBase, names: dict[int, tuple]) -> "MLPPlan | None":
+        if type(module) is not TensorDictModule and not isinstance(module, TensorDictModule):
+            return None
+        net, norm = module.module, None
+        if isinstance(net, Standardized):  # obs normalisation: a fixed first step
+            norm, net = (names[id(net)], net.clip), net.net
+        elif len(module.in_keys) > 1 and not isinstance(net, MLP):
+            return None
+        if isinstance(net, MLP) and getattr(net, "_reshape_out", False):
+            return None
+        layers = _flatten(net)
+        if not layers or not isinstance(layers[0], nn.Linear):
+            return None
+        steps: list = []
+        for layer in layers:
+            if isinstance(layer, nn.Linear):
+                if layer.bias is None:
+                    return None
+                name = names[id(layer)]
+                steps.append((name + ("weight",), name + ("bias",)))
+            elif isinstance(layer, nn.LayerNorm):
+                if (len(layer.normalized_shape) != 1 or not layer.elementwise_affine
+                        or layer.bias is None):
+                    return None
+                name = names[id(layer)]
+                steps.append(_LayerNormStep(name + ("weight",), name + ("bias",), layer.eps))
+            else:
+                steps.append(layer)
+        return cls(steps, layers[0].in_features, norm)
+
+    def __call__(self, params: TensorDictBase, x: Tensor, copies: bool) -> Tensor:
+        """``x [*B, in]`` (or ``[C, *B, in]`` with ``copies``, params ``[C, ...]``)."""
+        # Features-first layout h = W·x + b ([C, out, N]): the weight gradient
+        # grad·xᵀ then comes out in the parameter's own [out, in] layout (no copy
+        # when it is accumulated), and each layer is one (b)addmm / baddbmm.
+        shape = x.shape[:-1]
+        x = (x.reshape(x.shape[0], -1, x.shape[-1]) if copies else x.reshape(-1, x.shape[-1]))
+        if self.norm is not None:  # Standardized: loc/scale are buffers in ``params``
+            (name, clip), sl = self.norm, (slice(None), None) if copies else (None,)
+            x = Standardized.standardize(x, params.get(name + ("loc",))[sl],
+                                         params.get(name + ("scale",))[sl], clip)
+        x = x.transpose(-1, -2)
+        for step in self.steps:
+            if isinstance(step, tuple):
+                w, b = params.get(step[0]), params.get(step[1])
+                x = (torch.baddbmm(b.unsqueeze(-1), w, x) if copies
+                     else torch.addmm(b.unsqueeze(-1), w, x))
+            elif isinstance(step, _LayerNormStep):
+                x = step(params, x)
+            elif isinstance(step, nn.ReLU):  # in place: (b)addmm's output is not saved
+                x = torch.relu_(x)
+            else:
+                x = step(x)
+        return x.transpose(-1, -2).reshape(*shape, x.shape[-2])
+
+
+@torch.no_grad()
+def probe_critic(plan: MLPPlan, critic: TensorDictModuleBase, params0: TensorDictBase) -> bool:
+    """Whether ``plan`` with the first copy's parameters ``params0`` reproduces the
+    critic module on random inputs (split over its in_keys, which it concatenates)."""
+    try:
+        g = torch.Generator().manual_seed(1)
+        ref = next(iter(params0.values(True, True)))
+        n = len(critic.in_keys)
+        sizes = [plan.in_features - n + 1] + [1] * (n - 1)
+        if sizes[0] < 1:
+            return False
+        xs = [torch.randn(5, s, generator=g).to(ref) for s in sizes]
+        with params0.to_module(critic):
+            theirs = critic(_td(dict(zip(critic.in_keys, xs)), [5])).get(critic.out_keys[0])
+        mine = plan(params0, torch.cat(xs, -1), copies=False)
+        return mine.shape == theirs.shape and bool(torch.allclose(mine, theirs, atol=1e-5, rtol=1e-4))
+    except Exception:  # any structure the plan misreads: the caller keeps TorchRL's code
+        return False
+
+
+class ActorPlan:
+    """A deterministic actor as MLP / tanh-onto-bounds steps from one key."""
+
+    def __init__(self, in_key: NestedKey, steps: list) -> None:
+        self.in_key, self.steps = in_key, steps
+
+    @classmethod
+    def of(cls, actor: TensorDictModuleBase, action_key: NestedKey) -> "ActorPlan | None":
+        modules = list(actor.module) if isinstance(actor, TensorDictSequential) else [actor]
+        names = _names(actor)
+        if len(actor.in_keys) != 1:
+            return None
+        key, steps = actor.in_keys[0], []
+        for m in modules:
+            if list(m.in_keys) != [key] or len(m.out_keys) != 1:
+                return None
+            if isinstance(m, TanhModule):
+                out = m.out_keys[0]
+                name = out if isinstance(out, str) else "_".join(out)
+                steps.append(("tanh", m, name))  # bounds read at each call (.to() moves them)
+            else:
+                plan = MLPPlan.of(m, names)
+                if plan is None:
+                    return None
+                steps.append(plan)
+            key = m.out_keys[0]
+        return cls(actor.in_keys[0], steps) if key == action_key else None
+
+    def __call__(self, params: TensorDictBase, obs: Tensor) -> Tensor:
+        x = obs
+        for step in self.steps:
+            if isinstance(step, MLPPlan):
+                x = step(params, x, copies=False)
+                continue
+            _, module, name = step
+            x = x.tanh()
+            if module.clamp:
+                eps = torch.finfo(x.dtype).resolution
+                x = x.clamp(-1 + eps, 1 - eps)
+            if module.non_trivial:  # TanhModule's own affine map onto [low, high]
+                low, high = getattr(module, f"{name}_low"), getattr(module, f"{name}_high")
+                x = low + (high - low) * (x + 1) / 2
+        return x
+
+
+def _td(values: dict, batch: list) -> TensorDictBase:
+    td = TensorDict(batch_size=batch)
+    for key, value in values.items():
+        td.set(key, value)
+    return td
