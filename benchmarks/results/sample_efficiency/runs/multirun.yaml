@@ -6,7 +6,7 @@ hydra:
     subdir: ${env.name}/${demos.quality}/${method_name}/seed${seed}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 2
+    n_jobs: 1
     backend: null
     prefer: processes
     require: null
@@ -123,15 +123,15 @@ hydra:
   overrides:
     hydra:
     - hydra/launcher=joblib
-    - hydra.launcher.n_jobs=2
+    - hydra.launcher.n_jobs=1
     - hydra.sweep.dir=benchmarks/results/sample_efficiency/runs
     - hydra.sweep.subdir=${env.name}/${demos.quality}/${method_name}/seed${seed}
     - hydra.mode=MULTIRUN
     task:
     - env=peg2d
-    - method=td3,td3_bc_init
+    - method=td3_bc_qfilter,shaping_gan,td3_bc_1e-1,td3,td3_bc_init
     - demos.quality=suboptimal
-    - seed=1
+    - seed=0,1,2,3
     - skip_done=true
     - progress=false
     - env.total_frames=40000
@@ -192,7 +192,7 @@ env:
   eval_episodes: 5
   demo_episodes: 40
 method_name: shaping_nf
-seed: 1
+seed: 0
 device: auto
 progress: false
 skip_done: true
