@@ -43,6 +43,17 @@ def assert_close_runs(a, b, td: TensorDict) -> None:
             torch.testing.assert_close(grads_b[key][name], g[name], msg=f"d {key}/d {name}", **TOL)
 
 
+def stock_and_fused(stock_cls, fused_cls, actor, critic, spec):
+    """The stock TorchRL loss and its fused twin on the same networks and state."""
+    kw = dict(action_spec=spec, loss_function="l2", num_qvalue_nets=2)
+    stock = stock_cls(actor_network=actor, qvalue_network=critic, **kw)
+    fused = fused_cls(actor_network=actor, qvalue_network=critic, **kw)
+    fused.load_state_dict(stock.state_dict())
+    for loss in (stock, fused):
+        loss.make_value_estimator(gamma=0.9)
+    return stock, fused
+
+
 @pytest.mark.parametrize("num_q", [2, 3])
 @pytest.mark.parametrize("batch", [(12,), (6, 5)], ids=["1d", "2d"])
 @pytest.mark.parametrize("estimator", ESTIMATORS, ids=lambda e: getattr(e, "name", "default"))
@@ -261,12 +272,7 @@ def test_fused_td3_with_the_recipe_networks_and_asymmetric_bounds():
     spec = Bounded(torch.tensor([-2.0, 0.0]), torch.tensor([1.0, 0.5]), (2,))
     torch.manual_seed(0)
     actor, critic = make_td3_actor(OBS, spec, (16, 16)), make_critic(OBS, ACT, (16, 16))
-    kw = dict(action_spec=spec, loss_function="l2", num_qvalue_nets=2)
-    stock = TD3Loss(actor_network=actor, qvalue_network=critic, **kw)
-    fused = FusedTD3Loss(actor_network=actor, qvalue_network=critic, **kw)
-    fused.load_state_dict(stock.state_dict())
-    for loss in (stock, fused):
-        loss.make_value_estimator(gamma=0.9)
+    stock, fused = stock_and_fused(TD3Loss, FusedTD3Loss, actor, critic, spec)
     assert fused.fused_plan() is not None
     assert_close_runs(stock, fused, make_data((9,)))
 
@@ -333,17 +339,13 @@ def test_fused_update_with_normalised_observations_matches_torchrl(kind, layer_n
             if "weight" in name and p.ndim == 1 or "bias" in name:
                 p.add_(torch.randn_like(p) * 0.3)
     stock_cls, fused_cls = (TD3Loss, FusedTD3Loss) if kind == "td3" else (SACLoss, FusedSACLoss)
-    kw = dict(action_spec=spec, loss_function="l2", num_qvalue_nets=2)
-    stock = stock_cls(actor_network=actor, qvalue_network=critic, **kw)
-    fused = fused_cls(actor_network=actor, qvalue_network=critic, **kw)
-    fused.load_state_dict(stock.state_dict())
-    for loss in (stock, fused):
-        loss.make_value_estimator(gamma=0.9)
+    stock, fused = stock_and_fused(stock_cls, fused_cls, actor, critic, spec)
     if kind == "td3":
         assert fused.fused_plan() is not None and fused.fused_plan()[1].norm is not None
         phi = linear_potential([0.3, -0.2, 0.5, 1.0, -0.7], 0.1)
         shaped = PotentialShapingLoss(TD3Loss, potential=phi, actor_network=actor,
-                                      qvalue_network=critic, **kw)
+                                      qvalue_network=critic, action_spec=spec,
+                                      loss_function="l2", num_qvalue_nets=2)
         assert shaped.fused_plan() is not None  # the recipe's shaped update stays fused
     else:
         call = fused.__dict__["_vmap_qnetworkN0"]
