@@ -32,12 +32,11 @@ def read_metrics(run_dir: Path) -> list[dict]:
 
 def test_td3_shaping_solves_reach2d(tmp_path):
     """TD3 + NF shaping (the recipe's defaults, seed 0) succeeds on Reach-2D from
-    noisy starts within 14k env steps. Measured here with the issue-7 defaults
-    (start noise, smoothed NF, automatic k = 6.6, demo transitions in the critic):
-    success 1.0 at every evaluation from 2k steps on, returns −8 … −11, −9 at 14k
-    (the optimum is −7; the landed defaults before issue 7 reached it from 9k on
-    the fixed start). The BC-initialised actor first degrades (−18 at 1k) and
-    recovers, so the success at the end is learned, not inherited."""
+    noisy starts within 14k env steps. Measured here with the current defaults
+    (issue-7 fixes + td3.obs_norm=true): BC gives 1.0 / −7 at step 0, the actor
+    then fails (0.0 / −12 at 3k, 0.0 / −10 at 6k) and recovers: 1.0 at every
+    evaluation from 7k on, returns −7 … −9, −8 at 14k (with obs_norm=false: 1.0
+    from 2k on, −9 at 14k). The success at the end is learned, not inherited."""
     summary = run_recipe("td3_shaping.py", tmp_path, "env.total_frames=14000",
                          "env.eval_episodes=1", "seed=0")
     assert summary["final_eval_success"] == 1.0
@@ -52,8 +51,9 @@ def test_td3_shaping_solves_reach2d(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("script", ["td3_shaping.py"])
 def test_recipe_default_reaches_the_optimum(tmp_path, script):
-    """The main job with no arguments: eval success 1.0 at the end (measured: 1.0
-    from 3k steps on, returns −8 … −11)."""
+    """The main job with no arguments: eval success 1.0 at the end (measured with
+    td3.obs_norm=true: 1.0 / −8.0 at 20k; 0.0 at 3k, 4k and 19k, −7.2 … −9.8 at the
+    other evaluations from 5k on)."""
     summary = run_recipe(script, tmp_path)
     assert summary["final_eval_success"] == 1.0
     assert summary["final_eval_return"] >= -11.0

@@ -331,3 +331,23 @@ def test_signals_then_sigkill_then_resume_each_eval_row_once(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["env_steps"] == 2000 and summary["updates"] == 40
     assert [int(r["step"]) for r in metrics(tmp_path)] == list(range(0, 2001, 200))
+
+
+def test_obs_norm_default_standardises_with_the_demo_statistics(tmp_path):
+    """td3.obs_norm (default true): actor and critic read (s − mean_D)/std_D clipped to
+    ±5, std floored at 0.01, with the demos' own statistics; the update stays fused;
+    obs_norm=false builds the raw networks of the thesis's text."""
+    from rlshape.models import Standardized, observation_stats
+
+    run = build(tmp_path / "on", "env=peg2d")
+    net = run.actor.module[0].module
+    assert isinstance(net, Standardized)
+    loc, scale = observation_stats(run.replay.demo_buffer[:]["observation"])
+    torch.testing.assert_close(net.loc, loc)
+    torch.testing.assert_close(net.scale, scale)
+    assert float(scale[1]) == pytest.approx(0.01)  # peg2d's y never moves: the std floor
+    critic_net = run.loss.qvalue_network.critic.module  # inside the shaped Q̃ + k·Φ wrapper
+    assert isinstance(critic_net, Standardized) and critic_net.loc.shape[0] == loc.shape[0] + 4
+    assert run.loss.fused_plan() is not None
+    off = build(tmp_path / "off", "td3.obs_norm=false")
+    assert not isinstance(off.actor.module[0].module, Standardized)

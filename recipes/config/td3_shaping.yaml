@@ -53,7 +53,7 @@ td3:
   demo_critic_fraction: 0.25 # share of each critic batch from demo transitions (real rewards; DDPGfD/RLPD); 0 = thesis (Algorithm 2)
   hidden: [256, 256, 256]
   critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD); not in the thesis
-  obs_norm: false         # true: actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5; the original code); not in the thesis
+  obs_norm: true          # actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5), as the original code; false = the thesis's text (raw states)
   actor_lr: 1e-3
   critic_lr: 1e-3
   tau: 0.05
