@@ -228,7 +228,8 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     (the valid names are listed); ``1 <= nstep <= env.horizon``; the demo batch
     of the actor update (used with a potential or ``td3.bc_lambda``) is not above
     ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in ``[0, 1)``;
-    ``td3.target_update`` is ``epoch`` or ``step``; ``bc.only`` has BC epochs;
+    ``td3.target_update`` is ``epoch`` or ``step``; ``obs_norm`` and
+    ``critic_layer_norm`` are booleans; ``bc.only`` has BC epochs;
     ``checkpoint.every`` is a positive number of env steps or null. The env
     and method *config groups* are checked by Hydra itself, which lists the
     available options. Raises ``ValueError`` listing every problem found.
@@ -259,6 +260,9 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     target_update = section.get("target_update")
     if target_update is not None and target_update not in ("epoch", "step"):
         problems.append(f"{algo}.target_update={target_update!r} must be 'epoch' or 'step'")
+    for key in ("obs_norm", "critic_layer_norm"):  # a string such as "demos" is refused
+        if not isinstance(section.get(key, False), bool):
+            problems.append(f"{algo}.{key}={section.get(key)!r} must be true or false")
     bc = cfg.get("bc")
     if bc is not None and bc.get("only") and bc.epochs <= 0:
         problems.append("bc.only=true needs bc.epochs > 0 (it evaluates the BC-trained actor)")
