@@ -34,7 +34,8 @@ class Standardized(nn.Module):
     gripper positions sit near 1.3 m and vary by a few cm). ``loc``/``scale`` are
     buffers (saved with ``state_dict``, never trained); action columns get loc 0 and
     scale 1, i.e. they pass unchanged (actions are already in [−1, 1]). Not in the
-    thesis's text; off by default (``td3.obs_norm``).
+    thesis's text; the TD3 recipe's default (``td3.obs_norm=true``), off in the
+    library's ``make_*`` functions unless ``obs_stats`` is given.
     """
 
     def __init__(self, net: nn.Module, loc: Tensor, scale: Tensor, clip: float = 5.0) -> None:
@@ -76,11 +77,10 @@ def _normalized(net: nn.Module, obs_stats: ObsStats | None, observation_dim: int
     if loc.shape[0] != observation_dim:
         raise ValueError(f"obs_stats are for {loc.shape[0]}-d observations, the network "
                          f"reads {observation_dim}")
-    pad = extra_dim  # action columns of a critic: unchanged
-    loc = torch.cat([loc, loc.new_zeros(pad)])
-    scale = torch.cat([scale, scale.new_ones(pad)])
-    return Standardized(net, loc.to(next(net.parameters()).device),
-                        scale.to(next(net.parameters()).device))
+    device = next(net.parameters()).device
+    loc = torch.cat([loc, loc.new_zeros(extra_dim)])  # a critic's action columns: unchanged
+    scale = torch.cat([scale, scale.new_ones(extra_dim)])
+    return Standardized(net, loc.to(device), scale.to(device))
 
 
 def make_td3_actor(

@@ -20,8 +20,9 @@ untouched) with one ``baddbmm`` per critic layer for all copies:
 It applies when the actor is a chain of ``TensorDictModule(MLP)`` /
 ``TanhModule`` steps from one observation key to the action, each critic is a
 ``TensorDictModule`` over a TorchRL ``MLP`` (or ``nn.Sequential``) of ``Linear``
-layers and parameter-free activations (optionally behind a ``Standardized``
-input normalisation), and no prioritised weights are in the
+layers, LayerNorm layers and parameter-free activations (optionally behind a
+``Standardized`` input normalisation; see :mod:`rlshape.objectives.fused_plan`),
+and no prioritised weights are in the
 batch; a probe at construction compares it with the modules' own outputs. Where
 any of this fails, the base ``TD3Loss`` code runs (same values).
 """
