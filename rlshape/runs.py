@@ -295,6 +295,11 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
              if cfg.get(k) is not None}
     if cfg.kind in ("nf", "flow") and "action_smoothing" not in extra and exploration_noise:
         extra["action_smoothing"] = float(exploration_noise)
+    for key in ("negatives", "floor_margin") if cfg.kind == "gan" else ():
+        if cfg.get(key) is not None:
+            extra[key] = float(cfg[key])
+    if cfg.get("action_std_floor") is not None:
+        extra["action_std_floor"] = float(cfg.action_std_floor)
     if cfg.kind in ("nf", "flow") and cfg.get("offset_margin") is not None:
         extra["offset_margin"] = float(cfg.offset_margin)
     auto = cfg.scale == "auto"

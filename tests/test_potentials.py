@@ -271,7 +271,11 @@ def test_state_dict_round_trip(request, name, demos):
 
 
 def test_gan_offset_centres_demos(gan, demos):
-    raw = gan.raw(demos["observation"], demos["action"])
+    # b^GAN = mean of D over the demos (eq 4.2)
+    with torch.no_grad():
+        d = gan.critic(gan.normalizer(demos["observation"], demos["action"]))
+    assert abs(float(d.mean() - gan.offset)) < 1e-4
+    raw = gan.raw(demos["observation"], demos["action"])  # no floor by default: Φ/k = D − b
     assert abs(float(raw.mean())) < 1e-4
 
 
@@ -344,3 +348,64 @@ def test_default_gan_fits_in_seconds(demos):
     assert time.perf_counter() - start < 30.0
     on = phi.potential(demos["observation"], demos["action"]).mean()
     assert on > phi.potential(*_perturbed(demos, 0.3)).mean()
+
+
+# ----------------------------------------------------------------------------- GAN negatives
+def test_gan_negatives_are_random_actions_at_demo_and_box_states(demos):
+    phi = GANPotential(2, 2, hidden_features=(8,), negatives=0.5, action_bounds=(-1.0, 1.0))
+    phi.fit(demos, epochs=1, progress=False)
+    trainer = GANPotential._make_trainer([phi], lr=1e-3)
+    x = phi.normalizer(demos["observation"], demos["action"]).unsqueeze(0)  # [K=1, N, 4]
+    neg = trainer._negatives(x, torch.Generator().manual_seed(0))
+    assert neg.shape == x.shape
+    half = x.shape[1] // 2
+    assert torch.equal(neg[:, :half, :2], x[:, :half, :2])  # first half: the demo states
+    box = neg[:, half:, :2]  # second half: uniform on the normaliser's ±clip box
+    assert float(box.abs().max()) <= phi.normalizer.clip and float(box.std()) > 2.0
+    n = phi.normalizer  # back to raw action units: uniform on the action box
+    act = neg[0, :, 2:] * n.act_scale + n.act_loc
+    lo, hi = (-5 * n.act_scale + n.act_loc).clamp_min(-1), (5 * n.act_scale + n.act_loc).clamp_max(1)
+    assert (act >= lo - 1e-5).all() and (act <= hi + 1e-5).all()
+    assert float(act.std()) > 0.2  # spread over the box, not at the demo actions
+    for bad in (dict(negatives=1.5), dict(negatives=-0.1),
+                dict(action_bounds=(1.0, -1.0))):
+        with pytest.raises(ValueError, match="negatives|action_bounds"):
+            GANPotential(2, 2, **bad)
+
+
+def test_gan_with_negatives_peaks_at_the_demo_actions(demos):
+    """With random (s, a) pairs among its fakes (and raw action units), argmax_a Φ(s, a)
+    at a demo state is the demonstrated action. (On PegInsertion-2D the thesis's GAN
+    misses it by a median 1.37, benchmarks/potential_peaks.py; on these toy demos the
+    same test fails with the σ_a-standardised actions of the default normaliser.)"""
+    torch.manual_seed(SEED)
+    phi = GANPotential(2, 2, **SMALL_GAN, negatives=0.5, action_std_floor=1.0)
+    phi.fit(demos, epochs=200, progress=False, seed=SEED)
+    lin = torch.linspace(-1, 1, 11)
+    grid = torch.stack(torch.meshgrid(lin, lin, indexing="ij"), -1).reshape(-1, 2)
+    obs, act = demos["observation"], demos["action"]
+    with torch.no_grad():
+        val = phi.potential(obs[:, None].expand(-1, grid.shape[0], -1), grid[None])[..., 0]
+        on = phi.potential(obs, act)[..., 0]
+    dist = (grid[val.argmax(1)] - act).norm(dim=-1)
+    assert float((dist <= 0.3).float().mean()) >= 0.8, dist
+    assert float((val.max(1).values - on).mean()) < 0.1  # the demo action is (nearly) the max
+
+
+def test_gan_floor_is_a_soft_max_with_minus_the_margin(demos):
+    phi = GANPotential(2, 2, hidden_features=(8,), floor_margin=0.5)
+    u = torch.tensor([2.0, 0.0, -0.25, -0.5, -1.0, -10.0])
+    # m/4 · logaddexp(4u/m, −4), m = 0.5: u above the floor, −m far below it
+    expected = torch.logaddexp(8.0 * u, torch.tensor(-4.0)) / 8.0
+    assert torch.allclose(phi.floored(u), expected)
+    assert torch.allclose(phi.floored(u)[[0, -1]], torch.tensor([2.0, -0.5]), atol=1e-6)
+    assert torch.equal(GANPotential(2, 2, hidden_features=(8,), floor_margin=None).floored(u), u)
+    assert GANPotential(2, 2, hidden_features=(8,), floor_margin=math.inf).floor_margin is None
+    with pytest.raises(ValueError, match="floor_margin"):
+        GANPotential(2, 2, floor_margin=0.0)
+    # the fitted potential is floored, on the fused path as well as the plain one
+    phi.fit(demos, epochs=20, progress=False)
+    far = phi.raw(demos["observation"], -demos["action"])
+    assert float(far.min()) >= -0.5 - 1e-5
+    plain = phi.floored(phi.critic(phi.normalizer(demos["observation"], -demos["action"])) - phi.offset)
+    assert torch.allclose(far, plain, atol=1e-5)

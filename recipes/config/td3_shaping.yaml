@@ -34,6 +34,9 @@ potential:
   val_fraction: null     # held-out share of the demos for early stopping; null = the potential's default (0: fit on all, Algorithm 2)
   action_smoothing: null # std of the noise on demo actions in the NF fit; null = td3.exploration_noise, so Φ slopes out to the exploration noise (GAN: 0)
   observation_smoothing: null  # std (in demo stds) of the noise on demo states in the fit; null = the potential's default
+  negatives: null        # GAN (opt-in, not in the thesis): share of the critic's fakes replaced by random (s, a) pairs, so D peaks at the demos; null = 0 (Algorithm 1)
+  floor_margin: null     # GAN (opt-in): Φ/k floored softly at b − this (a flat region, §5.4); null = no floor (eq 4.2)
+  action_std_floor: null # floor on the demo action std in Φ's input normaliser; null = the potential's default (0.1); 1.0 = raw action units
   offset_margin: null    # NF: log b = median demo log p − this (nats); null = the potential's default (8)
   decay_start: null      # env step where k_t starts decaying linearly to 0 (§4.4.5); null = constant
   decay_window: null     # env steps over which it reaches 0

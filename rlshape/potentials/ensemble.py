@@ -33,7 +33,8 @@ def _same_config(members: Sequence[nn.Module]) -> bool:
             return False
         if {k: (v.shape, v.dtype) for k, v in m.state_dict().items()} != ref:
             return False
-        for attr in ("grad_penalty", "gp_target", "n_critic", "betas", "latent_dim", "offset"):
+        for attr in ("grad_penalty", "gp_target", "n_critic", "betas", "latent_dim", "offset",
+                     "negatives", "action_bounds", "floor_margin"):
             if attr in first.__dict__ and getattr(first, attr) != getattr(m, attr, None):
                 return False
     return True

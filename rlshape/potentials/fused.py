@@ -154,7 +154,7 @@ class FusedPotential:
         act = ((action - self.act_loc) / self.act_scale).clamp(-self.clip, self.clip)
         x = torch.cat([obs, act], -1)  # [K, N, D]
         if self.kind == "gan":
-            return _run_mlp(self.critic, x) - self.offset
+            return self.members[0].floored(_run_mlp(self.critic, x) - self.offset)
         z, ladj = x, 0.0
         for layers in self.transforms:
             phi = _run_mlp(layers, z).unflatten(-1, (-1, 2))
