@@ -128,13 +128,12 @@ hydra:
     - hydra.sweep.subdir=${env.name}/${demos.quality}/${method_name}/seed${seed}
     - hydra.mode=MULTIRUN
     task:
-    - env=peg2d
-    - method=bc
+    - env=reach2d
+    - method=shaping_gan
     - demos.quality=suboptimal
     - seed=3
     - skip_done=true
     - progress=false
-    - env.total_frames=40000
     - td3.obs_norm=true
   job:
     name: td3_shaping
@@ -166,8 +165,8 @@ hydra:
       provider: schema
     output_dir: ???
     choices:
-      method: bc
-      env: peg2d
+      method: shaping_gan
+      env: reach2d
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default
@@ -179,20 +178,20 @@ hydra:
       hydra/output: default
   verbose: false
 env:
-  name: peg2d
+  name: reach2d
   kwargs: {}
-  horizon: 40
-  gamma: 0.975
-  optimal_return: null
-  total_frames: 40000
+  horizon: 20
+  gamma: 0.95
+  optimal_return: -7.0
+  total_frames: 20000
   init_random_frames: 0
   frames_per_batch: 200
   updates_per_batch: 40
   nstep: 1
   eval_every: 1000
   eval_episodes: 5
-  demo_episodes: 40
-method_name: bc
+  demo_episodes: 10
+method_name: shaping_gan
 seed: 3
 device: auto
 progress: false
@@ -209,7 +208,7 @@ demos:
   quality: suboptimal
   noise: 0.0
 potential:
-  kind: none
+  kind: gan
   ensemble: 2
   scale: auto
   auto_scale_target: 0.2
@@ -218,6 +217,9 @@ potential:
   val_fraction: null
   action_smoothing: null
   observation_smoothing: null
+  negatives: null
+  floor_margin: null
+  action_std_floor: null
   offset_margin: null
   decay_start: null
   decay_window: null
@@ -227,7 +229,7 @@ bc:
   lr: 0.001
   val_fraction: 0.1
   patience: 50
-  only: true
+  only: false
 td3:
   gamma: ${env.gamma}
   batch_size: 256
