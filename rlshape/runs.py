@@ -291,17 +291,14 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
     a :class:`~rlshape.potentials.DistilledPotential` fitted to it."""
     from rlshape.models import make_potential
 
-    extra = {k: cfg[k] for k in ("action_smoothing", "observation_smoothing")
-             if cfg.get(k) is not None}
+    # options every potential takes, then those of one kind only (the others' constructors
+    # do not accept them); null means the potential's own default
+    own = {"nf": ("offset_margin",), "flow": ("offset_margin",),
+           "gan": ("negatives", "floor_margin")}.get(cfg.kind, ())
+    extra = {k: float(cfg[k]) for k in ("action_smoothing", "observation_smoothing",
+                                        "action_std_floor", *own) if cfg.get(k) is not None}
     if cfg.kind in ("nf", "flow") and "action_smoothing" not in extra and exploration_noise:
         extra["action_smoothing"] = float(exploration_noise)
-    for key in ("negatives", "floor_margin") if cfg.kind == "gan" else ():
-        if cfg.get(key) is not None:
-            extra[key] = float(cfg[key])
-    if cfg.get("action_std_floor") is not None:
-        extra["action_std_floor"] = float(cfg.action_std_floor)
-    if cfg.kind in ("nf", "flow") and cfg.get("offset_margin") is not None:
-        extra["offset_margin"] = float(cfg.offset_margin)
     auto = cfg.scale == "auto"
     if auto and (exploration_noise is None or gamma is None):
         raise ValueError("potential.scale=auto needs the exploration noise and gamma")

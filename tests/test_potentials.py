@@ -375,9 +375,12 @@ def test_gan_negatives_are_random_actions_at_demo_and_box_states(demos):
 
 def test_gan_with_negatives_peaks_at_the_demo_actions(demos):
     """With random (s, a) pairs among its fakes (and raw action units), argmax_a Φ(s, a)
-    at a demo state is the demonstrated action. (On PegInsertion-2D the thesis's GAN
-    misses it by a median 1.37, benchmarks/potential_peaks.py; on these toy demos the
-    same test fails with the σ_a-standardised actions of the default normaliser.)"""
+    at a demo state is the demonstrated action. On these toy demos the same test fails
+    with the σ_a-standardised actions of the default normaliser (0.4 of the states);
+    without negatives but in raw action units it passes too, so it checks the option's
+    outcome, not that negatives are needed for it. (On PegInsertion-2D one unseeded
+    thesis GAN missed the demo actions by a median 1.37; the recipe's seeded ones did
+    not, benchmarks/potential_peaks.py.)"""
     torch.manual_seed(SEED)
     phi = GANPotential(2, 2, **SMALL_GAN, negatives=0.5, action_std_floor=1.0)
     phi.fit(demos, epochs=200, progress=False, seed=SEED)
@@ -409,3 +412,25 @@ def test_gan_floor_is_a_soft_max_with_minus_the_margin(demos):
     assert float(far.min()) >= -0.5 - 1e-5
     plain = phi.floored(phi.critic(phi.normalizer(demos["observation"], -demos["action"])) - phi.offset)
     assert torch.allclose(far, plain, atol=1e-5)
+
+
+@pytest.mark.parametrize("kind", ["gan", "nf"])
+def test_recipe_potential_keys_reach_the_members(kind, demos):
+    """``potential.negatives`` / ``floor_margin`` (GAN only), ``offset_margin`` (flow
+    only) and ``action_std_floor`` (both) go from the recipe config to every member;
+    keys of the other kind are not passed (its constructor would refuse them)."""
+    from omegaconf import OmegaConf
+
+    from rlshape.runs import fit_potential_from_config
+
+    cfg = OmegaConf.create(dict(kind=kind, ensemble=2, scale=1.0, grad_penalty=None, epochs=1,
+                                negatives=0.25, floor_margin=0.5, offset_margin=3.0,
+                                action_std_floor=1.0))
+    phi = fit_potential_from_config(cfg, demos, 2, 2, seed=0, progress=False,
+                                    device=torch.device("cpu"))
+    for m in phi.members:
+        assert m.normalizer.action_std_floor == 1.0
+        if kind == "gan":
+            assert (m.negatives, m.floor_margin) == (0.25, 0.5)
+        else:
+            assert m.offset_margin == 3.0
