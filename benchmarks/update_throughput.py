@@ -14,6 +14,8 @@ twin critics, policy delay 2, soft update after each actor update):
   (``fused=False``: TorchRL's code with make_adam) and ``ablation_td3_stock_adam``
   (fused loss, default Adam); opt-in ``optin_td3_nf2_distilled``: the NF K=2
   ensemble distilled into a [256, 256] MLP (``DistilledPotential``, never a default);
+  opt-in ``optin_td3_nf2_bf16`` / ``optin_td3_gan2_bf16`` (and ``optin_sac_nf2_bf16``):
+  the same potentials with ``compute_dtype=torch.bfloat16`` (Φ's matmuls in bf16);
 * SAC: the same list with ``SACLoss`` (``sota-implementations/sac`` update for the
   reference; ``FusedSACLoss`` for rlshape without a potential) and
   ``ablation_sac_unfused`` (TorchRL's vmap, make_adam).
@@ -33,6 +35,7 @@ Writes benchmarks/results/update_throughput/{results.json, results.md, updates_p
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import platform
 import sys
@@ -56,10 +59,11 @@ SIZES = [(25, 4), (6, 4)]
 GEMM_SHAPE = (384, 256, 256)
 
 
-def gemm_rate(seconds: float = 0.5) -> float:
-    """Measured fp32 GEMM FLOP/s for the update's dominant shape."""
+def gemm_rate(seconds: float = 0.5, dtype: torch.dtype = torch.float32) -> float:
+    """Measured GEMM FLOP/s (fp32 unless ``dtype``) for the update's dominant shape."""
     m, k, n = GEMM_SHAPE
-    a, b, out = torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)
+    a, b = torch.randn(m, k, dtype=dtype), torch.randn(k, n, dtype=dtype)
+    out = torch.empty(m, n, dtype=dtype)
     for _ in range(5):
         torch.mm(a, b, out=out)
     count, start = 0, time.perf_counter()
@@ -90,6 +94,14 @@ def distill(teacher, obs_dim: int, act_dim: int):
     return DistilledPotential.distill(teacher, demos, samples=3000, epochs=2)
 
 
+def bf16(potential):
+    """A copy of ``potential`` whose fused evaluation runs its matmuls in bf16 (opt-in
+    ``compute_dtype``, never a default)."""
+    low = copy.deepcopy(potential)
+    low.compute_dtype = torch.bfloat16
+    return low
+
+
 def variants(obs_dim: int, act_dim: int, algos: list[str]) -> dict:
     batch = fake_batch(256, obs_dim, act_dim)
     pots, demo_states = potentials(obs_dim, act_dim)
@@ -102,6 +114,11 @@ def variants(obs_dim: int, act_dim: int, algos: list[str]) -> dict:
         for k, p in pots.items():
             out[f"rlshape_td3_{k}"] = RlshapeTD3(obs_dim, act_dim, cached[k], potential=p,
                                                  demo_states=demo_states)
+        for k in ("nf2", "gan2"):  # opt-in: the frozen potential's matmuls in bf16
+            low = bf16(pots[k])
+            out[f"optin_td3_{k}_bf16"] = RlshapeTD3(
+                obs_dim, act_dim, add_potential(low, batch.clone()), potential=low,
+                demo_states=demo_states)
         distilled = distill(pots["nf2"], obs_dim, act_dim)
         out["optin_td3_nf2_distilled"] = RlshapeTD3(
             obs_dim, act_dim, add_potential(distilled, batch.clone()), potential=distilled,
@@ -118,6 +135,9 @@ def variants(obs_dim: int, act_dim: int, algos: list[str]) -> dict:
         for k, p in pots.items():
             out[f"rlshape_sac_{k}"] = RlshapeSAC(obs_dim, act_dim, cached[k], potential=p,
                                                  demo_states=demo_states)
+        low = bf16(pots["nf2"])
+        out["optin_sac_nf2_bf16"] = RlshapeSAC(obs_dim, act_dim, add_potential(low, batch.clone()),
+                                               potential=low, demo_states=demo_states)
         out["ablation_sac_unfused"] = RlshapeSAC(obs_dim, act_dim, batch, fused=False)
     return out
 
@@ -176,6 +196,7 @@ def run_size(obs_dim: int, act_dim: int, algos: list[str], seconds: float, round
             rates[k].append(measure(v, seconds / rounds))
         gemm.append(gemm_rate(0.3))
     gemm_mean = sum(gemm) / len(gemm)
+    gemm_bf16 = [gemm_rate(0.3, torch.bfloat16) for _ in range(3)]  # for the opt-in bf16 rows
     rows = {}
     for k, r in rates.items():
         ups = sum(r) / len(r)
@@ -186,7 +207,8 @@ def run_size(obs_dim: int, act_dim: int, algos: list[str], seconds: float, round
                    "achieved_gflop_s": ups * flops[k] / 1e9,
                    "fraction_of_gemm": ups * flops[k] / gemm_mean}
     return {"obs_dim": obs_dim, "act_dim": act_dim, "gemm_gflop_s": gemm_mean / 1e9,
-            "gemm_gflop_s_samples": [g / 1e9 for g in gemm], "variants": rows}
+            "gemm_gflop_s_samples": [g / 1e9 for g in gemm],
+            "gemm_bf16_gflop_s": sum(gemm_bf16) / len(gemm_bf16) / 1e9, "variants": rows}
 
 
 def markdown(result: dict) -> str:
@@ -203,11 +225,16 @@ def markdown(result: dict) -> str:
             lines.append(f"| {k} | {row['updates_per_s']:.1f} | {row['ratio_vs_torchrl']:.2f} | "
                          f"{row['gflop_per_update']:.3f} | {row['achieved_gflop_s']:.1f} | "
                          f"{100 * row['fraction_of_gemm']:.0f} % |")
+        if "gemm_bf16_gflop_s" in size:
+            lines.append(f"\nbf16 GEMM on the same shape: {size['gemm_bf16_gflop_s']:.1f} GFLOP/s. "
+                         "The `*_bf16` rows (opt-in `compute_dtype`) run Φ's matmuls in bf16; "
+                         "their % is still of the fp32 rate.")
         td3 = size["variants"].get("torchrl_td3")
         if td3:
-            lines.append(f"\nShaped TD3 vs *unshaped* stock TorchRL TD3: " + ", ".join(
+            lines.append("\nShaped TD3 vs *unshaped* stock TorchRL TD3: " + ", ".join(
                 f"{k} {row['updates_per_s'] / td3['updates_per_s']:.2f}×"
-                for k, row in size["variants"].items() if k.startswith("rlshape_td3_")))
+                for k, row in size["variants"].items()
+                if k.startswith("rlshape_td3_") or k.startswith("optin_td3_")))
     return "\n".join(lines) + "\n"
 
 

@@ -288,7 +288,8 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
     :func:`rlshape.potentials.auto_scale` (needs ``exploration_noise`` and
     ``gamma``; ``auto_scale_target`` is its target), and prints it. ``distill: true``
     (opt-in, e.g. ``+potential.distill=true``) then replaces the fitted potential by
-    a :class:`~rlshape.potentials.DistilledPotential` fitted to it."""
+    a :class:`~rlshape.potentials.DistilledPotential` fitted to it. ``compute_dtype``
+    (opt-in, e.g. ``bfloat16``) sets :attr:`PotentialBase.compute_dtype`."""
     from rlshape.models import make_potential
 
     # options every potential takes, then those of one kind only (the others' constructors
@@ -324,6 +325,8 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
             h = potential.history
             print(f"potential.distill: held-out RMSE {h['val_rmse'][-1]:.3g} "
                   f"(std of Φ {h['teacher_std']:.3g})")
+        if cfg.get("compute_dtype"):  # opt-in (issue 10): the frozen Φ's matmuls in bf16
+            potential.compute_dtype = str(cfg.compute_dtype)
         potential.to(device)
     return potential
 

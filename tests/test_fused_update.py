@@ -218,6 +218,42 @@ def test_fused_potential_follows_weight_changes_and_trainable_members():
     assert out.requires_grad
 
 
+@pytest.mark.parametrize("kind", ["flow", "gan"])
+def test_bf16_compute_dtype_is_opt_in_close_and_differentiable(kind):
+    """Opt-in ``compute_dtype``: the fused matmuls in bf16, Φ and ∇ₐΦ within bf16
+    rounding of the fp32 evaluation, the output in fp32; ``None`` restores fp32."""
+    ens = _members(kind, 2)
+    assert ens.compute_dtype is None  # never a default
+    obs, act = torch.randn(40, 3), torch.rand(40, 2) * 2 - 1
+    a32 = act.clone().requires_grad_(True)
+    ref = ens.potential(obs, a32)
+    (g32,) = torch.autograd.grad(ref.sum(), a32)
+    ens.compute_dtype = "bfloat16"
+    fused = ens.__dict__["_fused_cache"]
+    a16 = act.clone().requires_grad_(True)
+    low = ens.potential(obs, a16)
+    assert ens.__dict__["_fused_cache"] is not fused  # rebuilt for the new dtype
+    assert ens.__dict__["_fused_cache"][0] is not None  # and it is fused
+    (g16,) = torch.autograd.grad(low.sum(), a16)
+    assert low.dtype == torch.float32 and low.shape == ref.shape
+    scale = 1 + float(ref.abs().max())
+    assert not torch.equal(low, ref)  # the matmuls did run in bf16
+    torch.testing.assert_close(low, ref, rtol=5e-2, atol=5e-2 * scale)
+    cos = torch.nn.functional.cosine_similarity(g16, g32, dim=-1)
+    assert cos.mean() > 0.98, cos
+    ens.compute_dtype = None
+    torch.testing.assert_close(ens.potential(obs, act), ref.detach(), rtol=1e-6, atol=1e-6)
+
+
+def test_compute_dtype_rejects_non_float_types_and_unknown_names():
+    ens = _members("flow", 1)
+    for bad in ("int32", "bfloat17", torch.int64, 3):
+        with pytest.raises(ValueError, match="compute_dtype"):
+            ens.compute_dtype = bad
+    ens.compute_dtype = torch.float16
+    assert ens.compute_dtype is torch.float16
+
+
 def test_fused_potential_is_not_built_for_other_classes():
     assert FusedPotential.build([linear_potential([0.0] * 5, 0.0)]) is None
 

@@ -425,9 +425,10 @@ def test_recipe_potential_keys_reach_the_members(kind, demos):
 
     cfg = OmegaConf.create(dict(kind=kind, ensemble=2, scale=1.0, grad_penalty=None, epochs=1,
                                 negatives=0.25, floor_margin=0.5, offset_margin=3.0,
-                                action_std_floor=1.0))
+                                action_std_floor=1.0, compute_dtype="bfloat16"))
     phi = fit_potential_from_config(cfg, demos, 2, 2, seed=0, progress=False,
                                     device=torch.device("cpu"))
+    assert phi.compute_dtype is torch.bfloat16
     for m in phi.members:
         assert m.normalizer.action_std_floor == 1.0
         if kind == "gan":

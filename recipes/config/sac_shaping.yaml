@@ -26,6 +26,7 @@ potential:
   scale: 1.0
   grad_penalty: null
   epochs: null
+  compute_dtype: null    # opt-in: bfloat16 runs the frozen Φ's matmuls in bf16 (see td3_shaping.yaml)
   decay_start: null
   decay_window: null
 

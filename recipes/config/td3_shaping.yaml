@@ -38,6 +38,7 @@ potential:
   floor_margin: null     # GAN (opt-in): Φ/k floored softly at b − this (a flat region, §5.4); null = no floor (eq 4.2)
   action_std_floor: null # floor on the demo action std in Φ's input normaliser; null = the potential's default (0.1); 1.0 = raw action units
   offset_margin: null    # NF: log b = median demo log p − this (nats); null = the potential's default (8)
+  compute_dtype: null    # opt-in: bfloat16 runs the frozen Φ's matmuls in bf16 (fast on CPUs with AMX and on GPUs; Φ within ~1e-2); null = fp32
   decay_start: null      # env step where k_t starts decaying linearly to 0 (§4.4.5); null = constant
   decay_window: null     # env steps over which it reaches 0
 

@@ -243,6 +243,26 @@ class PotentialBase(TensorDictModuleBase):
         tensordict.set("potential", value)
         return tensordict
 
+    @property
+    def compute_dtype(self) -> torch.dtype | None:
+        """Opt-in dtype of the matmuls when the frozen potential is evaluated fused
+        (:mod:`~rlshape.potentials.fused`), e.g. ``torch.bfloat16`` on CPUs with AMX
+        or on GPUs; ``None`` (default): the module's own dtype. Φ stays one fixed
+        function of (s, a), about 1e-2 (relative) from the fp32 one. Accepts a
+        ``torch.dtype`` or its name (``"bfloat16"``)."""
+        return self.__dict__.get("_compute_dtype")
+
+    @compute_dtype.setter
+    def compute_dtype(self, value: torch.dtype | str | None) -> None:
+        if isinstance(value, str):
+            name = value.removeprefix("torch.")
+            value = getattr(torch, name, None)
+            if not isinstance(value, torch.dtype):
+                raise ValueError(f"unknown compute_dtype {name!r}: use e.g. 'bfloat16' or 'float32'")
+        if value is not None and not (isinstance(value, torch.dtype) and value.is_floating_point):
+            raise ValueError(f"compute_dtype must be a floating torch.dtype or None, got {value!r}")
+        self.__dict__["_compute_dtype"] = value
+
     def freeze(self) -> "PotentialBase":
         """Make every parameter non-trainable and switch to eval mode."""
         self.requires_grad_(False)

@@ -20,10 +20,19 @@ after a probe shows it matches the members' own evaluation (else ``build``
 returns ``None`` and the members are evaluated one by one, as before). The
 stacked copies are rebuilt whenever a member's parameters or buffers change
 (``load_state_dict``, re-fitting), detected through tensor version counters.
+
+``compute_dtype`` (opt-in, e.g. ``torch.bfloat16``): the stacked weights are kept in
+that dtype and every matmul runs in it, while the normalisation, the affine maps,
+log p and the output stay in the members' dtype (mixed precision, as for a frozen
+reward model). On CPUs with AMX (Sapphire Rapids and later) or on GPUs with bf16
+tensor cores the matmuls run several times faster; Φ then differs from the fp32
+evaluation by about 1e-2 (relative), but it is still one fixed function of (s, a),
+so eq 3.20's policy invariance holds for it exactly. The probe allows that error.
 """
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Sequence
 
 import torch
@@ -36,8 +45,9 @@ __all__ = ["FusedPotential", "fused_raw"]
 _ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU)
 
 
-def _stack_mlp(mlps: Sequence[nn.Sequential]) -> list | None:
-    """``[(W [K,out,in], b [K,1,out]) or activation module, ...]`` or None."""
+def _stack_mlp(mlps: Sequence[nn.Sequential], dtype: torch.dtype | None = None) -> list | None:
+    """``[(W [K,out,in], b [K,1,out]) or activation module, ...]`` or None; weights
+    cast to ``dtype`` when given."""
     layers: list = []
     for i, layer in enumerate(mlps[0]):
         if isinstance(layer, nn.Linear):
@@ -49,7 +59,8 @@ def _stack_mlp(mlps: Sequence[nn.Sequential]) -> list | None:
             if mlps[0][i].bias is None:
                 return None
             b = torch.stack([m[i].bias.detach() for m in mlps]).unsqueeze(1)
-            layers.append((torch.stack(ws).transpose(1, 2).contiguous(), b))
+            w = torch.stack(ws).transpose(1, 2).contiguous()
+            layers.append((w.to(dtype), b.to(dtype)) if dtype is not None else (w, b))
         elif isinstance(layer, _ACTIVATIONS):
             layers.append(layer)
         else:
@@ -76,16 +87,20 @@ class FusedPotential:
     [N, act_dim]`` (already in the members' dtype and device).
     """
 
-    def __init__(self, members: Sequence[nn.Module], kind: str) -> None:
+    def __init__(self, members: Sequence[nn.Module], kind: str,
+                 compute_dtype: torch.dtype | None = None) -> None:
         self.members = list(members)
         self.kind = kind
+        self.compute_dtype = compute_dtype
         self._key: tuple | None = None
         self._refresh()
 
     # ------------------------------------------------------------------ building
     @classmethod
-    def build(cls, members: Sequence[nn.Module]) -> "FusedPotential | None":
-        """A fused evaluator of ``members``, or ``None`` where it does not apply."""
+    def build(cls, members: Sequence[nn.Module],
+              compute_dtype: torch.dtype | None = None) -> "FusedPotential | None":
+        """A fused evaluator of ``members`` (matmuls in ``compute_dtype`` when given),
+        or ``None`` where it does not apply."""
         from .ensemble import _same_config
         from .flow import FlowPotential
         from .gan import GANPotential
@@ -99,7 +114,7 @@ class FusedPotential:
         if kind == "flow" and not all(_plain_maf(m.flow) for m in members):
             return None
         try:
-            fused = cls(members, kind)
+            fused = cls(members, kind, compute_dtype)
         except (TypeError, ValueError, AttributeError, RuntimeError):
             return None
         return fused if fused._probe() else None
@@ -122,14 +137,15 @@ class FusedPotential:
         if self.kind == "flow":
             self.transforms = []
             for i, t in enumerate(ms[0].flow.transform.transforms):
-                layers = _stack_mlp([m.flow.transform.transforms[i].hyper for m in ms])
+                layers = _stack_mlp([m.flow.transform.transforms[i].hyper for m in ms],
+                                    self.compute_dtype)
                 if layers is None:
                     raise TypeError("MADE layer not fusable")
                 self.transforms.append(layers)
             self.log_slope = math.log(1e-3)  # zuko's MonotonicAffineTransform default
             self.log_offset = torch.stack([m.log_offset for m in ms]).view(-1, 1)
         else:
-            self.critic = _stack_mlp([m.critic for m in ms])
+            self.critic = _stack_mlp([m.critic for m in ms], self.compute_dtype)
             if self.critic is None:
                 raise TypeError("critic layer not fusable")
             self.offset = torch.stack([m.offset for m in ms]).view(-1, 1, 1)
@@ -144,7 +160,20 @@ class FusedPotential:
         with torch.no_grad():
             mine = self(obs, act)
             theirs = torch.stack([m._raw(m.normalizer(obs, act)) for m in self.members])
-        return bool(torch.allclose(mine, theirs, rtol=1e-4, atol=1e-4 * (1 + theirs.abs().max())))
+        tol = 1e-4 if self._low is None else 5e-2  # bf16 matmuls: ~1e-2 relative
+        return bool(torch.allclose(mine, theirs, rtol=tol, atol=tol * (1 + theirs.abs().max())))
+
+    @property
+    def _low(self) -> torch.dtype | None:
+        """The matmul dtype where it differs from the members' own, else None."""
+        own = self.members[0].normalizer.obs_loc.dtype
+        return None if self.compute_dtype in (None, own) else self.compute_dtype
+
+    def _mlp(self, layers: list, x: Tensor) -> Tensor:
+        low = self._low
+        if low is None:
+            return _run_mlp(layers, x)
+        return _run_mlp(layers, x.to(low)).to(x.dtype)
 
     # ---------------------------------------------------------------- evaluation
     def __call__(self, observation: Tensor, action: Tensor) -> Tensor:
@@ -154,10 +183,10 @@ class FusedPotential:
         act = ((action - self.act_loc) / self.act_scale).clamp(-self.clip, self.clip)
         x = torch.cat([obs, act], -1)  # [K, N, D]
         if self.kind == "gan":
-            return self.members[0].floored(_run_mlp(self.critic, x) - self.offset)
+            return self.members[0].floored(self._mlp(self.critic, x) - self.offset)
         z, ladj = x, 0.0
         for layers in self.transforms:
-            phi = _run_mlp(layers, z).unflatten(-1, (-1, 2))
+            phi = self._mlp(layers, z).unflatten(-1, (-1, 2))
             shift, a = phi[..., 0], phi[..., 1]
             log_scale = a / (1 + (a / self.log_slope).abs())
             z = z * log_scale.exp() + shift
@@ -198,14 +227,19 @@ def fused_raw(owner: nn.Module, members: Sequence[nn.Module], observation: Tenso
         p.requires_grad for m in members for p in m.parameters()
     ):
         return None
+    dtype = getattr(owner, "compute_dtype", None)
     cache = owner.__dict__.get("_fused_cache")
-    if cache is None or cache[0] is not None and cache[0].members != list(members):
+    if cache is None or cache[2] != dtype or (
+            cache[0] is not None and cache[0].members != list(members)):
         cache = None
     if cache is not None and cache[0] is None and cache[1] != _versions(members):
         cache = None
     if cache is None:
-        cache = (FusedPotential.build(members), _versions(members))
+        cache = (FusedPotential.build(members, dtype), _versions(members), dtype)
         owner.__dict__["_fused_cache"] = cache
+        if cache[0] is None and dtype is not None:
+            warnings.warn(f"compute_dtype={dtype} is ignored: these members cannot be evaluated "
+                          "fused, so they run in their own dtype", UserWarning, stacklevel=4)
     fused = cache[0]
     if fused is None:
         return None
