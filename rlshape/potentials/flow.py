@@ -4,7 +4,7 @@
 
 p_ψ is a masked autoregressive flow (zuko ``MAF``; eq 3.25–3.27) over the
 *normalised* input x = concat((s − μ_s)/σ_s, (a − μ_a)/σ_a), clipped to ±5 std
-(see :class:`~rlshape.potentials.base.InputNormalizer`). **The density p is the
+(see :class:`~rlshape.potentials.inputs.InputNormalizer`). **The density p is the
 density of x in that normalised space**; it differs from the density in the raw
 (s, a) space by the constant Jacobian factor Π σ (``normalizer.log_abs_det()``)
 inside the clip box, i.e. Φ is shifted by a constant only through b's relative size.

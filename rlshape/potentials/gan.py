@@ -87,7 +87,7 @@ class GANPotential(PotentialBase):
             which Φ is flat (see the module docstring). Default None (or inf): no
             floor, eq 4.2.
         obs_std_floor, action_std_floor: floors on the demo spreads in the input
-            normaliser (:class:`~rlshape.potentials.base.InputNormalizer`);
+            normaliser (:class:`~rlshape.potentials.inputs.InputNormalizer`);
             ``action_std_floor=1.0`` gives raw action units.
 
     ``fit`` defaults: 300 epochs (an epoch is one pass of the training split through
