@@ -315,7 +315,9 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
             from rlshape.potentials import auto_scale
 
             k = auto_scale(potential, demos, exploration_noise=exploration_noise, gamma=gamma,
-                           target=float(cfg.get("auto_scale_target", 0.2)), seed=seed)
+                           target=float(cfg.get("auto_scale_target", 0.2)), seed=seed,
+                           rule=str(cfg.get("auto_scale_rule", "drop")),
+                           gradient_target=float(cfg.get("auto_scale_gradient", 1.0)))
             print(f"potential.scale=auto: k = {k:.3g}")
         if cfg.get("distill"):  # opt-in (issue 10): a small MLP Φ_d ≈ Φ replaces Φ
             from rlshape.potentials import DistilledPotential

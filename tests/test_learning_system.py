@@ -244,6 +244,48 @@ def test_auto_scale_sets_k_from_the_drop_at_the_exploration_noise():
         auto_scale(phi, demos, exploration_noise=0.1, gamma=1.0)
 
 
+def test_auto_scale_gradient_rule_bounds_the_slope_at_the_exploration_noise():
+    """Opt-in ``rule="gradient"``: k = c / G(σ), G the mean ‖∇ₐΦ/k‖. For Φ/k = −‖a‖² at
+    a = 0: ∇ₐ = −2·clip(σε), so G = 2σ·E‖ε‖ = 2σ·√(π/2) for 2-d actions (χ₂ mean)."""
+    import math
+
+    from rlshape.potentials import action_noise_gradient, auto_scale
+
+    class Quadratic(torch.nn.Module):
+        observation_dim, action_dim, scale = 1, 2, 1.0
+
+        def potential(self, obs, act, scale=None):
+            out = -act.pow(2).sum(-1, keepdim=True)
+            return out if scale is None else out * scale
+
+    phi = Quadratic()
+    demos = TensorDict({"observation": torch.zeros(64, 1), "action": torch.zeros(64, 2)}, [64])
+    slope = action_noise_gradient(phi, demos, 0.1, num_samples=20000)
+    assert slope == pytest.approx(2 * 0.1 * math.sqrt(math.pi / 2), rel=0.03)
+    k = auto_scale(phi, demos, exploration_noise=0.1, gamma=0.95, rule="gradient",
+                   gradient_target=0.5, num_samples=20000)
+    assert k == pytest.approx(0.5 / slope, rel=1e-6) and phi.scale == k
+    # a linear Φ/k = w·a has the same slope everywhere: k = c / ‖w‖ exactly
+    class Linear(Quadratic):
+        def potential(self, obs, act, scale=None):
+            return (act * torch.tensor([3.0, 4.0])).sum(-1, keepdim=True)
+
+    assert auto_scale(Linear(), demos, exploration_noise=0.2, gamma=0.9,
+                      rule="gradient") == pytest.approx(1.0 / 5.0)
+    class Flat(Quadratic):
+        def potential(self, obs, act, scale=None):
+            return 0.0 * act.sum(-1, keepdim=True)
+
+    with pytest.warns(UserWarning, match="flat"):
+        assert auto_scale(Flat(), demos, exploration_noise=0.1, gamma=0.95,
+                          rule="gradient") == 1.0
+    with pytest.raises(ValueError, match="rule"):
+        auto_scale(phi, demos, exploration_noise=0.1, gamma=0.95, rule="slope")
+    with pytest.raises(ValueError, match="gradient_target"):
+        auto_scale(phi, demos, exploration_noise=0.1, gamma=0.95, rule="gradient",
+                   gradient_target=0.0)
+
+
 # -- demo transitions in the critic batches (DDPGfD / RLPD style) -----------------------
 def _transitions(n: int, reward: float) -> TensorDict:
     flags = torch.zeros(n, 1, dtype=torch.bool)

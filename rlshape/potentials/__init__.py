@@ -13,7 +13,7 @@ All potentials are TensorDictModules with ``in_keys == ["observation", "action"]
 ``out_keys == ["potential"]``; ``potential(obs, act)`` is the scaled value,
 ``potential(obs, act, scale=None)`` / ``raw(obs, act)`` the unscaled one.
 """
-from .autoscale import action_noise_drop, auto_scale
+from .autoscale import action_noise_drop, action_noise_gradient, auto_scale
 from .base import InputNormalizer, PotentialBase
 from .distilled import DistilledPotential
 from .diagnostics import NoiseCurve, plot_potential_heatmap, plot_potential_vs_noise, potential_vs_noise
@@ -24,6 +24,7 @@ from .gan import GANPotential
 __all__ = [
     "action_noise_drop",
     "auto_scale",
+    "action_noise_gradient",
     "DistilledPotential",
     "EnsemblePotential",
     "FlowPotential",

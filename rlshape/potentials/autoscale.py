@@ -11,6 +11,18 @@ and :func:`auto_scale` sets k so that the shaped drop k·Δ is a fixed fraction
 ``target`` of the return scale 1/(1 − γ) of a −1-per-step task:
 
     k = target / ((1 − γ) · Δ(σ_explore)).
+
+``rule="gradient"`` (not in the thesis) bounds the slope instead of the drop.
+:func:`action_noise_gradient` measures the mean action-gradient of Φ where the
+exploring policy acts,
+
+    G(σ) = E_{D,ε}[‖∇ₐ Φ/k(s_d, clip(a_d + σ ε))‖₂],
+
+and k = ``gradient_target`` / G(σ_explore): one unit of action changes k·Φ by
+about ``gradient_target`` reward units, the size of a −1-per-step task's own value
+differences. The critic has to represent Q − k·Φ; where ‖∇ₐ k·Φ‖ is far above the
+true ‖∇ₐQ‖ its fitting error swamps the task's signal, and the actor follows the
+error (``benchmarks/results/levers/README.md``, "Dose-response in k").
 """
 from __future__ import annotations
 
@@ -49,6 +61,33 @@ def action_noise_drop(
     return float(on - off)
 
 
+def action_noise_gradient(
+    potential,
+    demos: TensorDictBase,
+    sigma: float,
+    *,
+    num_samples: int = 2048,
+    seed: int = 0,
+    low: float = -1.0,
+    high: float = 1.0,
+) -> float:
+    """G(σ): mean ‖∇ₐ Φ/k‖₂ of the *unscaled* potential at the demo states with
+    the demo actions plus Gaussian noise of std ``sigma`` (raw action units,
+    clipped to ``[low, high]``)."""
+    if sigma <= 0:
+        raise ValueError(f"sigma must be > 0, got {sigma}")
+    obs, act = check_demos(demos, potential.observation_dim, potential.action_dim)
+    gen = torch.Generator().manual_seed(seed)
+    idx = torch.randint(obs.shape[0], (num_samples,), generator=gen)
+    obs, act = obs[idx], act[idx]
+    noisy = (act + sigma * torch.randn(act.shape, generator=gen)).clamp(low, high)
+    with torch.enable_grad():
+        noisy.requires_grad_(True)
+        phi = potential.potential(obs, noisy, scale=None)
+        (grad,) = torch.autograd.grad(phi.sum(), noisy)
+    return float(grad.norm(dim=-1).mean())
+
+
 def auto_scale(
     potential,
     demos: TensorDictBase,
@@ -56,16 +95,40 @@ def auto_scale(
     exploration_noise: float,
     gamma: float,
     target: float = 0.2,
+    rule: str = "drop",
+    gradient_target: float = 1.0,
     **kwargs,
 ) -> float:
-    """k = ``target`` / ((1 − γ) Δ(``exploration_noise``)), set on ``potential``
-    (``potential.scale = k``) and returned. ``kwargs`` go to
-    :func:`action_noise_drop`. If Φ does not fall under the exploration noise
-    (Δ ≤ 0) no k can make it useful: a ``UserWarning`` says so and k = 1 is kept."""
+    """Choose k, set it on ``potential`` (``potential.scale = k``) and return it.
+
+    ``rule="drop"`` (the thesis's Φ–σ² reading, §5.4): k = ``target`` /
+    ((1 − γ) Δ(``exploration_noise``)). ``rule="gradient"``: k =
+    ``gradient_target`` / G(``exploration_noise``) (module docstring).
+    ``kwargs`` go to :func:`action_noise_drop` / :func:`action_noise_gradient`.
+    If Φ does not fall (Δ ≤ 0), or is flat (G ≈ 0), under the exploration noise
+    no k can make it useful: a ``UserWarning`` says so and k = 1 is kept."""
     if not 0 < gamma < 1:
         raise ValueError(f"gamma must be in (0, 1), got {gamma}")
     if target <= 0:
         raise ValueError(f"target must be > 0, got {target}")
+    if rule not in ("drop", "gradient"):
+        raise ValueError(f"rule must be 'drop' or 'gradient', got {rule!r}")
+    if rule == "gradient":
+        if not gradient_target > 0:
+            raise ValueError(f"gradient_target must be > 0, got {gradient_target}")
+        slope = action_noise_gradient(potential, demos, exploration_noise, **kwargs)
+        if not slope > 1e-6:
+            warnings.warn(
+                f"the potential is flat where the exploring policy acts (mean ‖∇ₐΦ‖ = "
+                f"{slope:.3g} at σ = {exploration_noise}); shaping cannot pull the policy "
+                "towards the demos. Check its Φ–σ² curve (potential_vs_noise); using k = 1",
+                UserWarning, stacklevel=2,
+            )
+            k = 1.0
+        else:
+            k = gradient_target / slope
+        potential.scale = k
+        return k
     drop = action_noise_drop(potential, demos, exploration_noise, **kwargs)
     if not drop > 1e-6:
         warnings.warn(
@@ -81,4 +144,4 @@ def auto_scale(
     return k
 
 
-__all__ = ["action_noise_drop", "auto_scale"]
+__all__ = ["action_noise_drop", "action_noise_gradient", "auto_scale"]
