@@ -228,7 +228,8 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     (the valid names are listed); ``1 <= nstep <= env.horizon``; the demo batch
     of the actor update (used with a potential or ``td3.bc_lambda``) is not above
     ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in ``[0, 1)``;
-    ``td3.target_update`` is ``epoch`` or ``step``; ``obs_norm`` and
+    ``td3.target_update`` is ``epoch`` or ``step``; ``potential.auto_scale_rule`` is
+    ``drop`` or ``gradient`` and ``auto_scale_gradient`` > 0; ``obs_norm`` and
     ``critic_layer_norm`` are booleans; ``bc.only`` has BC epochs;
     ``checkpoint.every`` is a positive number of env steps or null. The env
     and method *config groups* are checked by Hydra itself, which lists the
@@ -244,6 +245,12 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     if kind is not None and kind not in POTENTIAL_KINDS:
         problems.append(f"potential.kind={kind!r} is not a potential; valid: "
                         f"{', '.join(POTENTIAL_KINDS)}")
+    rule = cfg.potential.get("auto_scale_rule", "drop")
+    if rule not in ("drop", "gradient"):
+        problems.append(f"potential.auto_scale_rule={rule!r} must be 'drop' or 'gradient'")
+    slope = cfg.potential.get("auto_scale_gradient", 1.0)
+    if isinstance(slope, bool) or not isinstance(slope, (int, float)) or not slope > 0:
+        problems.append(f"potential.auto_scale_gradient={slope!r} must be a number > 0")
     algo = "td3" if "td3" in cfg else "sac"
     section = cfg[algo]
     if not 1 <= section.nstep <= cfg.env.horizon:

@@ -51,6 +51,10 @@ def test_consistent_config_passes(algo):
     ("td3", {"td3": {"demo_critic_fraction": -0.1}}, "td3.demo_critic_fraction=-0.1"),
     ("td3", {"td3": {"target_update": "cycle"}}, "td3.target_update='cycle' must be 'epoch' or 'step'"),
     ("td3", {"bc": {"only": True, "epochs": 0}}, "bc.only=true needs bc.epochs > 0"),
+    ("td3", {"potential": {"auto_scale_rule": "slope"}},
+     "potential.auto_scale_rule='slope' must be 'drop' or 'gradient'"),
+    ("td3", {"potential": {"auto_scale_gradient": 0}},
+     "potential.auto_scale_gradient=0 must be a number > 0"),
     ("td3", {"td3": {"obs_norm": "demos"}}, "td3.obs_norm='demos' must be true or false"),
     ("sac", {"sac": {"critic_layer_norm": 1}}, "sac.critic_layer_norm=1 must be true or false"),
 ])

@@ -213,21 +213,27 @@ def test_actor_diagnostics_measure_the_gradients_of_eq_4_7():
 
 
 # -- k from the Φ–σ² drop at the exploration noise --------------------------------------
+class _Quadratic(torch.nn.Module):
+    """Φ/k = −‖a‖² (2-d actions, 1-d states), with the ``potential(obs, act, scale)``
+    method :func:`rlshape.potentials.auto_scale` reads."""
+    observation_dim, action_dim, scale = 1, 2, 1.0
+
+    def potential(self, obs, act, scale=None):
+        out = -act.pow(2).sum(-1, keepdim=True)
+        return out if scale is None else out * scale
+
+
+def _zero_action_demos() -> TensorDict:
+    return TensorDict({"observation": torch.zeros(64, 1), "action": torch.zeros(64, 2)}, [64])
+
+
 def test_auto_scale_sets_k_from_the_drop_at_the_exploration_noise():
     """Φ/k = −‖a‖² on demos with a = 0: Δ(σ) = E‖clip(σε)‖² ≈ 2σ² (2-d actions), so
     k = target / ((1 − γ)·2σ²)."""
-    from tensordict.nn import TensorDictModule
     from rlshape.potentials import action_noise_drop, auto_scale
 
-    class Quadratic(torch.nn.Module):
-        observation_dim, action_dim, scale = 1, 2, 1.0
-
-        def potential(self, obs, act, scale=None):
-            out = -act.pow(2).sum(-1, keepdim=True)
-            return out if scale is None else out * scale
-
-    phi = Quadratic()
-    demos = TensorDict({"observation": torch.zeros(64, 1), "action": torch.zeros(64, 2)}, [64])
+    Quadratic = _Quadratic
+    phi, demos = Quadratic(), _zero_action_demos()
     drop = action_noise_drop(phi, demos, 0.1, num_samples=20000)
     assert drop == pytest.approx(2 * 0.01, rel=0.05)
     k = auto_scale(phi, demos, exploration_noise=0.1, gamma=0.95, target=0.2, num_samples=20000)
@@ -251,15 +257,8 @@ def test_auto_scale_gradient_rule_bounds_the_slope_at_the_exploration_noise():
 
     from rlshape.potentials import action_noise_gradient, auto_scale
 
-    class Quadratic(torch.nn.Module):
-        observation_dim, action_dim, scale = 1, 2, 1.0
-
-        def potential(self, obs, act, scale=None):
-            out = -act.pow(2).sum(-1, keepdim=True)
-            return out if scale is None else out * scale
-
-    phi = Quadratic()
-    demos = TensorDict({"observation": torch.zeros(64, 1), "action": torch.zeros(64, 2)}, [64])
+    Quadratic = _Quadratic
+    phi, demos = Quadratic(), _zero_action_demos()
     slope = action_noise_gradient(phi, demos, 0.1, num_samples=20000)
     assert slope == pytest.approx(2 * 0.1 * math.sqrt(math.pi / 2), rel=0.03)
     k = auto_scale(phi, demos, exploration_noise=0.1, gamma=0.95, rule="gradient",

@@ -34,6 +34,20 @@ from tensordict import TensorDictBase
 from .base import check_demos
 
 
+def _noisy_demo_pairs(potential, demos: TensorDictBase, sigma: float, num_samples: int = 2048,
+                      seed: int = 0, low: float = -1.0, high: float = 1.0):
+    """``num_samples`` demo pairs drawn with ``seed``: (states, actions, actions +
+    N(0, σ²) clipped to ``[low, high]``)."""
+    if sigma <= 0:
+        raise ValueError(f"sigma must be > 0, got {sigma}")
+    obs, act = check_demos(demos, potential.observation_dim, potential.action_dim)
+    gen = torch.Generator().manual_seed(seed)
+    idx = torch.randint(obs.shape[0], (num_samples,), generator=gen)
+    obs, act = obs[idx], act[idx]
+    noisy = (act + sigma * torch.randn(act.shape, generator=gen)).clamp(low, high)
+    return obs, act, noisy
+
+
 @torch.no_grad()
 def action_noise_drop(
     potential,
@@ -49,38 +63,18 @@ def action_noise_drop(
     noise of std ``sigma`` (raw action units, clipped to ``[low, high]``); the
     states are left as demonstrated. Positive for a potential that prefers the
     demonstrated actions."""
-    if sigma <= 0:
-        raise ValueError(f"sigma must be > 0, got {sigma}")
-    obs, act = check_demos(demos, potential.observation_dim, potential.action_dim)
-    gen = torch.Generator().manual_seed(seed)
-    idx = torch.randint(obs.shape[0], (num_samples,), generator=gen)
-    obs, act = obs[idx], act[idx]
-    noisy = (act + sigma * torch.randn(act.shape, generator=gen)).clamp(low, high)
+    obs, act, noisy = _noisy_demo_pairs(potential, demos, sigma, num_samples, seed, low, high)
     on = potential.potential(obs, act, scale=None).mean()
     off = potential.potential(obs, noisy, scale=None).mean()
     return float(on - off)
 
 
-def action_noise_gradient(
-    potential,
-    demos: TensorDictBase,
-    sigma: float,
-    *,
-    num_samples: int = 2048,
-    seed: int = 0,
-    low: float = -1.0,
-    high: float = 1.0,
-) -> float:
+def action_noise_gradient(potential, demos: TensorDictBase, sigma: float, **kwargs) -> float:
     """G(σ): mean ‖∇ₐ Φ/k‖₂ of the *unscaled* potential at the demo states with
     the demo actions plus Gaussian noise of std ``sigma`` (raw action units,
-    clipped to ``[low, high]``)."""
-    if sigma <= 0:
-        raise ValueError(f"sigma must be > 0, got {sigma}")
-    obs, act = check_demos(demos, potential.observation_dim, potential.action_dim)
-    gen = torch.Generator().manual_seed(seed)
-    idx = torch.randint(obs.shape[0], (num_samples,), generator=gen)
-    obs, act = obs[idx], act[idx]
-    noisy = (act + sigma * torch.randn(act.shape, generator=gen)).clamp(low, high)
+    clipped); ``kwargs`` (``num_samples``, ``seed``, ``low``, ``high``) as for
+    :func:`action_noise_drop`."""
+    obs, _, noisy = _noisy_demo_pairs(potential, demos, sigma, **kwargs)
     with torch.enable_grad():
         noisy.requires_grad_(True)
         phi = potential.potential(obs, noisy, scale=None)
@@ -116,30 +110,20 @@ def auto_scale(
     if rule == "gradient":
         if not gradient_target > 0:
             raise ValueError(f"gradient_target must be > 0, got {gradient_target}")
-        slope = action_noise_gradient(potential, demos, exploration_noise, **kwargs)
-        if not slope > 1e-6:
-            warnings.warn(
-                f"the potential is flat where the exploring policy acts (mean ‖∇ₐΦ‖ = "
-                f"{slope:.3g} at σ = {exploration_noise}); shaping cannot pull the policy "
-                "towards the demos. Check its Φ–σ² curve (potential_vs_noise); using k = 1",
-                UserWarning, stacklevel=2,
-            )
-            k = 1.0
-        else:
-            k = gradient_target / slope
-        potential.scale = k
-        return k
-    drop = action_noise_drop(potential, demos, exploration_noise, **kwargs)
-    if not drop > 1e-6:
+        value = action_noise_gradient(potential, demos, exploration_noise, **kwargs)
+        what = f"is flat where the exploring policy acts (mean ‖∇ₐΦ‖ = {value:.3g}"
+    else:
+        value = action_noise_drop(potential, demos, exploration_noise, **kwargs)
+        what = f"does not fall when the demo actions get the exploration noise (Δ = {value:.3g}"
+    if not value > 1e-6:
         warnings.warn(
-            f"the potential does not fall when the demo actions get the exploration noise "
-            f"(Δ = {drop:.3g} at σ = {exploration_noise}); shaping cannot pull the policy "
-            "towards the demos. Check its Φ–σ² curve (potential_vs_noise); using k = 1",
+            f"the potential {what} at σ = {exploration_noise}); shaping cannot pull the "
+            "policy towards the demos. Check its Φ–σ² curve (potential_vs_noise); using k = 1",
             UserWarning, stacklevel=2,
         )
         k = 1.0
     else:
-        k = target / ((1.0 - gamma) * drop)
+        k = gradient_target / value if rule == "gradient" else target / ((1.0 - gamma) * value)
     potential.scale = k
     return k
 
