@@ -245,9 +245,12 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     if kind is not None and kind not in POTENTIAL_KINDS:
         problems.append(f"potential.kind={kind!r} is not a potential; valid: "
                         f"{', '.join(POTENTIAL_KINDS)}")
+    from rlshape.potentials.autoscale import AUTO_SCALE_RULES
+
     rule = cfg.potential.get("auto_scale_rule", "drop")
-    if rule not in ("drop", "gradient"):
-        problems.append(f"potential.auto_scale_rule={rule!r} must be 'drop' or 'gradient'")
+    if rule not in AUTO_SCALE_RULES:
+        problems.append(f"potential.auto_scale_rule={rule!r} must be "
+                        + " or ".join(repr(r) for r in AUTO_SCALE_RULES))
     slope = cfg.potential.get("auto_scale_gradient", 1.0)
     if isinstance(slope, bool) or not isinstance(slope, (int, float)) or not slope > 0:
         problems.append(f"potential.auto_scale_gradient={slope!r} must be a number > 0")

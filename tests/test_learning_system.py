@@ -232,14 +232,13 @@ def test_auto_scale_sets_k_from_the_drop_at_the_exploration_noise():
     k = target / ((1 − γ)·2σ²)."""
     from rlshape.potentials import action_noise_drop, auto_scale
 
-    Quadratic = _Quadratic
-    phi, demos = Quadratic(), _zero_action_demos()
+    phi, demos = _Quadratic(), _zero_action_demos()
     drop = action_noise_drop(phi, demos, 0.1, num_samples=20000)
     assert drop == pytest.approx(2 * 0.01, rel=0.05)
     k = auto_scale(phi, demos, exploration_noise=0.1, gamma=0.95, target=0.2, num_samples=20000)
     assert k == pytest.approx(0.2 / (0.05 * drop), rel=1e-6) and phi.scale == k
 
-    class Flat(Quadratic):
+    class Flat(_Quadratic):
         def potential(self, obs, act, scale=None):
             return torch.zeros(*act.shape[:-1], 1)
 
@@ -257,21 +256,20 @@ def test_auto_scale_gradient_rule_bounds_the_slope_at_the_exploration_noise():
 
     from rlshape.potentials import action_noise_gradient, auto_scale
 
-    Quadratic = _Quadratic
-    phi, demos = Quadratic(), _zero_action_demos()
+    phi, demos = _Quadratic(), _zero_action_demos()
     slope = action_noise_gradient(phi, demos, 0.1, num_samples=20000)
     assert slope == pytest.approx(2 * 0.1 * math.sqrt(math.pi / 2), rel=0.03)
     k = auto_scale(phi, demos, exploration_noise=0.1, gamma=0.95, rule="gradient",
                    gradient_target=0.5, num_samples=20000)
     assert k == pytest.approx(0.5 / slope, rel=1e-6) and phi.scale == k
     # a linear Φ/k = w·a has the same slope everywhere: k = c / ‖w‖ exactly
-    class Linear(Quadratic):
+    class Linear(_Quadratic):
         def potential(self, obs, act, scale=None):
             return (act * torch.tensor([3.0, 4.0])).sum(-1, keepdim=True)
 
     assert auto_scale(Linear(), demos, exploration_noise=0.2, gamma=0.9,
                       rule="gradient") == pytest.approx(1.0 / 5.0)
-    class Flat(Quadratic):
+    class Flat(_Quadratic):
         def potential(self, obs, act, scale=None):
             return 0.0 * act.sum(-1, keepdim=True)
 

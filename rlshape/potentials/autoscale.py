@@ -33,6 +33,9 @@ from tensordict import TensorDictBase
 
 from .base import check_demos
 
+#: the ways :func:`auto_scale` can choose k (``rule=``)
+AUTO_SCALE_RULES: tuple[str, ...] = ("drop", "gradient")
+
 
 def _noisy_demo_pairs(potential, demos: TensorDictBase, sigma: float, num_samples: int = 2048,
                       seed: int = 0, low: float = -1.0, high: float = 1.0):
@@ -105,8 +108,8 @@ def auto_scale(
         raise ValueError(f"gamma must be in (0, 1), got {gamma}")
     if target <= 0:
         raise ValueError(f"target must be > 0, got {target}")
-    if rule not in ("drop", "gradient"):
-        raise ValueError(f"rule must be 'drop' or 'gradient', got {rule!r}")
+    if rule not in AUTO_SCALE_RULES:
+        raise ValueError(f"rule must be one of {AUTO_SCALE_RULES}, got {rule!r}")
     if rule == "gradient":
         if not gradient_target > 0:
             raise ValueError(f"gradient_target must be > 0, got {gradient_target}")
@@ -128,4 +131,4 @@ def auto_scale(
     return k
 
 
-__all__ = ["action_noise_drop", "action_noise_gradient", "auto_scale"]
+__all__ = ["AUTO_SCALE_RULES", "action_noise_drop", "action_noise_gradient", "auto_scale"]
