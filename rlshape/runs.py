@@ -247,7 +247,7 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
                         f"{', '.join(POTENTIAL_KINDS)}")
     from rlshape.potentials.autoscale import AUTO_SCALE_RULES
 
-    rule = cfg.potential.get("auto_scale_rule", "drop")
+    rule = cfg.potential.get("auto_scale_rule", "gradient")
     if rule not in AUTO_SCALE_RULES:
         problems.append(f"potential.auto_scale_rule={rule!r} must be "
                         + " or ".join(repr(r) for r in AUTO_SCALE_RULES))
@@ -296,7 +296,9 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
     the noise the exploring policy adds (see ``PotentialBase.smoothing_std``).
     ``scale: auto`` chooses k after fitting with
     :func:`rlshape.potentials.auto_scale` (needs ``exploration_noise`` and
-    ``gamma``; ``auto_scale_target`` is its target), and prints it. ``distill: true``
+    ``gamma``), by ``auto_scale_rule`` (missing: ``gradient``, k from Φ's slope
+    with target ``auto_scale_gradient``; ``drop``: the thesis's §5.4 rule with
+    target ``auto_scale_target``), and prints it. ``distill: true``
     (opt-in, e.g. ``+potential.distill=true``) then replaces the fitted potential by
     a :class:`~rlshape.potentials.DistilledPotential` fitted to it. ``compute_dtype``
     (opt-in, e.g. ``bfloat16``) sets :attr:`PotentialBase.compute_dtype`."""
@@ -326,7 +328,7 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
 
             k = auto_scale(potential, demos, exploration_noise=exploration_noise, gamma=gamma,
                            target=float(cfg.get("auto_scale_target", 0.2)), seed=seed,
-                           rule=str(cfg.get("auto_scale_rule", "drop")),
+                           rule=str(cfg.get("auto_scale_rule", "gradient")),
                            gradient_target=float(cfg.get("auto_scale_gradient", 1.0)))
             print(f"potential.scale=auto: k = {k:.3g}")
         if cfg.get("distill"):  # opt-in (issue 10): a small MLP Φ_d ≈ Φ replaces Φ

@@ -435,3 +435,35 @@ def test_recipe_potential_keys_reach_the_members(kind, demos):
             assert (m.negatives, m.floor_margin) == (0.25, 0.5)
         else:
             assert m.offset_margin == 3.0
+
+
+def test_recipe_scale_auto_uses_the_gradient_rule_by_default(demos):
+    """``potential.scale=auto`` in the recipe: with no ``auto_scale_rule`` (and in
+    the shipped config) k = auto_scale_gradient / G, G the mean ‖∇ₐΦ/k‖ at the
+    noisy demo actions; ``auto_scale_rule=drop`` gives the thesis's §5.4 k instead."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from rlshape.potentials import action_noise_drop, action_noise_gradient
+    from rlshape.runs import fit_potential_from_config
+
+    config_dir = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                              "recipes", "config")
+    with initialize_config_dir(config_dir=config_dir, version_base="1.3"):
+        assert compose("td3_shaping").potential.auto_scale_rule == "gradient"
+    sigma, gamma = 0.2, 0.95
+    base = dict(kind="gan", ensemble=2, scale="auto", grad_penalty=None, epochs=20)
+    ks = {}
+    for rule in (None, "drop"):
+        cfg = OmegaConf.create({**base, **({} if rule is None else {"auto_scale_rule": rule,
+                                                                   "auto_scale_target": 0.2})})
+        phi = fit_potential_from_config(cfg, demos, 2, 2, seed=0, progress=False,
+                                        device=torch.device("cpu"),
+                                        exploration_noise=sigma, gamma=gamma)
+        ks[rule] = phi.scale
+        if rule is None:
+            assert phi.scale == pytest.approx(1.0 / action_noise_gradient(phi, demos, sigma, seed=0))
+        else:
+            drop = action_noise_drop(phi, demos, sigma, seed=0)
+            assert phi.scale == pytest.approx(0.2 / ((1 - gamma) * drop))
+    assert ks[None] != pytest.approx(ks["drop"])

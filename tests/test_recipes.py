@@ -31,20 +31,23 @@ def read_metrics(run_dir: Path) -> list[dict]:
 
 
 def test_td3_shaping_solves_reach2d(tmp_path):
-    """TD3 + NF shaping (the recipe's defaults, seed 0) succeeds on Reach-2D from
-    noisy starts within 14k env steps. Measured here with the current defaults
-    (issue-7 fixes + td3.obs_norm=true): BC gives 1.0 / −7 at step 0, the actor
-    then fails (0.0 / −12 at 3k, 0.0 / −10 at 6k) and recovers: 1.0 at every
-    evaluation from 7k on, returns −7 … −9, −8 at 14k (with obs_norm=false: 1.0
-    from 2k on, −9 at 14k). The success at the end is learned, not inherited."""
+    """TD3 + NF shaping (the recipe's defaults, seed 0) keeps Reach-2D solved from
+    noisy starts while it learns, and ends near the optimum (−7) at 14k env steps.
+    Measured with the current defaults (k from Φ's slope, k = 0.215): success 1.0
+    at all 15 evaluations, returns −7 … −9, −7 at 14k. With the thesis's drop rule
+    (``potential.auto_scale_rule=drop``, k = 6.6) it lost the task at 2 of 15
+    (0.0 / −12 at 3k, 0.0 / −10 at 6k) and ended at −8."""
     summary = run_recipe("td3_shaping.py", tmp_path, "env.total_frames=14000",
                          "env.eval_episodes=1", "seed=0")
     assert summary["final_eval_success"] == 1.0
     assert summary["final_eval_return"] >= -11.0
     rows = read_metrics(tmp_path)
     assert set(rows[0]) >= {"step", "eval_success", "eval_return", "potential_k"}
-    assert min(float(r["eval_return"]) for r in rows) < summary["final_eval_return"]
+    success = [float(r["eval_success"]) for r in rows]
+    assert sum(success) / len(success) >= 0.9, success
     assert summary["env_steps"] == 14000 and summary["config"]["potential"]["kind"] == "nf"
+    assert summary["config"]["potential"]["auto_scale_rule"] == "gradient"
+    assert 0.05 < float(rows[-1]["potential_k"]) < 1.0  # the slope rule's k (drop rule: 6.6)
     assert any(k.startswith("diag/") for k in rows[-1])  # the actor diagnostics are logged
 
 
@@ -52,8 +55,9 @@ def test_td3_shaping_solves_reach2d(tmp_path):
 @pytest.mark.parametrize("script", ["td3_shaping.py"])
 def test_recipe_default_reaches_the_optimum(tmp_path, script):
     """The main job with no arguments: eval success 1.0 at the end (measured with
-    td3.obs_norm=true: 1.0 / −8.0 at 20k; 0.0 at 3k, 4k and 19k, −7.2 … −9.8 at the
-    other evaluations from 5k on)."""
+    the current defaults, k = 0.215: 1.0 at all 21 evaluations, −7 … −9, 1.0 / −7.0
+    at 20k, 182 s of training; with the drop rule, k = 6.6: 1.0 / −8.0 at 20k,
+    0.0 at 3k, 4k and 19k)."""
     summary = run_recipe(script, tmp_path)
     assert summary["final_eval_success"] == 1.0
     assert summary["final_eval_return"] >= -11.0

@@ -27,10 +27,10 @@ demos:
 potential:
   kind: nf               # nf | gan | none (plain TD3, or TD3 + BC-init with bc.epochs > 0)
   ensemble: 2            # K members, averaged (§4.4.4)
-  scale: auto            # k in eq 4.1 / 4.2; auto: k·Δ = auto_scale_target/(1−γ), Δ = Φ's drop at the exploration noise (rlshape.potentials.auto_scale)
-  auto_scale_target: 0.2
-  auto_scale_rule: drop   # drop: the rule above (thesis §5.4); gradient (opt-in): k = auto_scale_gradient / mean ‖∇ₐΦ‖ at the exploration noise
+  scale: auto            # k in eq 4.1 / 4.2; a number fixes it; auto: chosen by auto_scale_rule (rlshape.potentials.auto_scale)
+  auto_scale_rule: gradient  # gradient: k = auto_scale_gradient / mean ‖∇ₐΦ‖ at the demo states, exploration noise on the demo actions; drop (thesis §5.4): k·Δ = auto_scale_target/(1−γ), Δ = Φ's drop at that noise
   auto_scale_gradient: 1.0 # gradient rule: reward units per unit of action (a −1-per-step task's value slope)
+  auto_scale_target: 0.2   # drop rule: k·Δ·(1−γ)
   grad_penalty: null     # η (eq 3.30 / 3.33); null = the potential's default
   epochs: null           # null = the potential's default
   val_fraction: null     # held-out share of the demos for early stopping; null = the potential's default (0: fit on all, Algorithm 2)
