@@ -23,6 +23,11 @@ about ``gradient_target`` reward units, the size of a −1-per-step task's own v
 differences. The critic has to represent Q − k·Φ; where ‖∇ₐ k·Φ‖ is far above the
 true ‖∇ₐQ‖ its fitting error swamps the task's signal, and the actor follows the
 error (``benchmarks/results/levers/README.md``, "Dose-response in k").
+
+The TD3 recipe uses ``rule="gradient"`` by default (``potential.auto_scale_rule``
+in ``recipes/config/td3_shaping.yaml``; measured in
+``benchmarks/results/sample_efficiency_gradk/``); :func:`auto_scale`'s own default
+stays the thesis's drop rule.
 """
 from __future__ import annotations
 
