@@ -217,6 +217,10 @@ def make_task(cfg: Any, device: torch.device) -> Task:
 
 
 POTENTIAL_KINDS: tuple[str, ...] = ("nf", "flow", "gan", "none")
+#: what ``potential.scale=auto`` uses where a config lacks the key (the values of
+#: ``recipes/config/td3_shaping.yaml``; read by validation and by the fit alike)
+AUTO_SCALE_DEFAULTS: dict[str, Any] = {"auto_scale_rule": "gradient",
+                                       "auto_scale_gradient": 1.0, "auto_scale_target": 0.2}
 
 
 def validate_config(cfg: Any, num_demo_pairs: int) -> None:
@@ -247,11 +251,11 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
                         f"{', '.join(POTENTIAL_KINDS)}")
     from rlshape.potentials.autoscale import AUTO_SCALE_RULES
 
-    rule = cfg.potential.get("auto_scale_rule", "gradient")
+    rule = cfg.potential.get("auto_scale_rule", AUTO_SCALE_DEFAULTS["auto_scale_rule"])
     if rule not in AUTO_SCALE_RULES:
         problems.append(f"potential.auto_scale_rule={rule!r} must be "
                         + " or ".join(repr(r) for r in AUTO_SCALE_RULES))
-    slope = cfg.potential.get("auto_scale_gradient", 1.0)
+    slope = cfg.potential.get("auto_scale_gradient", AUTO_SCALE_DEFAULTS["auto_scale_gradient"])
     if isinstance(slope, bool) or not isinstance(slope, (int, float)) or not slope > 0:
         problems.append(f"potential.auto_scale_gradient={slope!r} must be a number > 0")
     algo = "td3" if "td3" in cfg else "sac"
@@ -326,10 +330,11 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
         if auto:
             from rlshape.potentials import auto_scale
 
+            opts = {key: cfg.get(key, value) for key, value in AUTO_SCALE_DEFAULTS.items()}
             k = auto_scale(potential, demos, exploration_noise=exploration_noise, gamma=gamma,
-                           target=float(cfg.get("auto_scale_target", 0.2)), seed=seed,
-                           rule=str(cfg.get("auto_scale_rule", "gradient")),
-                           gradient_target=float(cfg.get("auto_scale_gradient", 1.0)))
+                           target=float(opts["auto_scale_target"]), seed=seed,
+                           rule=str(opts["auto_scale_rule"]),
+                           gradient_target=float(opts["auto_scale_gradient"]))
             print(f"potential.scale=auto: k = {k:.3g}")
         if cfg.get("distill"):  # opt-in (issue 10): a small MLP Φ_d ≈ Φ replaces Φ
             from rlshape.potentials import DistilledPotential

@@ -223,6 +223,13 @@ class _Quadratic(torch.nn.Module):
         return out if scale is None else out * scale
 
 
+class _Flat(_Quadratic):
+    """Φ = 0 everywhere (it neither falls nor slopes), still differentiable in a."""
+
+    def potential(self, obs, act, scale=None):
+        return 0.0 * act.sum(-1, keepdim=True)
+
+
 def _zero_action_demos() -> TensorDict:
     return TensorDict({"observation": torch.zeros(64, 1), "action": torch.zeros(64, 2)}, [64])
 
@@ -238,13 +245,8 @@ def test_auto_scale_sets_k_from_the_drop_at_the_exploration_noise():
     k = auto_scale(phi, demos, exploration_noise=0.1, gamma=0.95, target=0.2, num_samples=20000)
     assert k == pytest.approx(0.2 / (0.05 * drop), rel=1e-6) and phi.scale == k
 
-    class Flat(_Quadratic):
-        def potential(self, obs, act, scale=None):
-            return torch.zeros(*act.shape[:-1], 1)
-
-    flat = Flat()
     with pytest.warns(UserWarning, match="does not fall"):
-        assert auto_scale(flat, demos, exploration_noise=0.1, gamma=0.95) == 1.0
+        assert auto_scale(_Flat(), demos, exploration_noise=0.1, gamma=0.95) == 1.0
     with pytest.raises(ValueError, match="gamma"):
         auto_scale(phi, demos, exploration_noise=0.1, gamma=1.0)
 
@@ -269,12 +271,8 @@ def test_auto_scale_gradient_rule_bounds_the_slope_at_the_exploration_noise():
 
     assert auto_scale(Linear(), demos, exploration_noise=0.2, gamma=0.9,
                       rule="gradient") == pytest.approx(1.0 / 5.0)
-    class Flat(_Quadratic):
-        def potential(self, obs, act, scale=None):
-            return 0.0 * act.sum(-1, keepdim=True)
-
     with pytest.warns(UserWarning, match="flat"):
-        assert auto_scale(Flat(), demos, exploration_noise=0.1, gamma=0.95,
+        assert auto_scale(_Flat(), demos, exploration_noise=0.1, gamma=0.95,
                           rule="gradient") == 1.0
     with pytest.raises(ValueError, match="rule"):
         auto_scale(phi, demos, exploration_noise=0.1, gamma=0.95, rule="slope")

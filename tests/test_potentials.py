@@ -455,8 +455,8 @@ def test_recipe_scale_auto_uses_the_gradient_rule_by_default(demos):
     base = dict(kind="gan", ensemble=2, scale="auto", grad_penalty=None, epochs=20)
     ks = {}
     for rule in (None, "drop"):
-        cfg = OmegaConf.create({**base, **({} if rule is None else {"auto_scale_rule": rule,
-                                                                   "auto_scale_target": 0.2})})
+        cfg = OmegaConf.create(base if rule is None else
+                               {**base, "auto_scale_rule": rule, "auto_scale_target": 0.2})
         phi = fit_potential_from_config(cfg, demos, 2, 2, seed=0, progress=False,
                                         device=torch.device("cpu"),
                                         exploration_noise=sigma, gamma=gamma)
