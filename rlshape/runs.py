@@ -223,6 +223,23 @@ AUTO_SCALE_DEFAULTS: dict[str, Any] = {"auto_scale_rule": "gradient",
                                        "auto_scale_gradient": 1.0, "auto_scale_target": 0.2}
 
 
+#: td3.proposal values: auto = bc for shaped, BC-initialised TD3 runs, else none
+PROPOSALS = ("auto", "bc", "none")
+
+
+def use_proposal(cfg: Any) -> bool:
+    """Whether a TD3 recipe config uses the BC actor as an action proposal
+    (:mod:`rlshape.objectives.proposals`): ``td3.proposal=bc``, or ``auto`` with a
+    potential, BC pre-training and no TD3+BC(λ) term."""
+    if "td3" not in cfg:
+        return False
+    choice = cfg.td3.get("proposal", "none")
+    if choice == "auto":
+        return (cfg.potential.kind not in (None, "none") and cfg.bc.epochs > 0
+                and cfg.td3.get("bc_lambda") is None and not cfg.bc.get("only", False))
+    return choice == "bc"
+
+
 def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     """Refuse a recipe config whose values contradict each other or the task.
 
@@ -278,6 +295,11 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
         if not isinstance(section.get(key, False), bool):
             problems.append(f"{algo}.{key}={section.get(key)!r} must be true or false")
     bc = cfg.get("bc")
+    proposal = section.get("proposal", "none") if algo == "td3" else "none"
+    if proposal not in PROPOSALS:
+        problems.append(f"td3.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")
+    elif proposal == "bc" and (bc is None or bc.epochs <= 0):
+        problems.append("td3.proposal=bc needs bc.epochs > 0 (the reference is the BC actor)")
     if bc is not None and bc.get("only") and bc.epochs <= 0:
         problems.append("bc.only=true needs bc.epochs > 0 (it evaluates the BC-trained actor)")
     every = (cfg.get("checkpoint") or {}).get("every")

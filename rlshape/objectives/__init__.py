@@ -5,6 +5,7 @@ from rlshape.objectives.bc import bc_mse_loss, bc_nll_loss, pretrain_bc
 from rlshape.objectives.fused_sac import FusedSACLoss
 from rlshape.objectives.fused_td3 import FusedTD3Loss
 from rlshape.objectives.hybrid import td3_bc_actor_loss
+from rlshape.objectives.proposals import ProposalPolicy, ReferenceProposal
 from rlshape.objectives.shaping import (
     PotentialShapingLoss,
     ShapedQValue,
@@ -26,4 +27,6 @@ __all__ = [
     "bc_nll_loss",
     "td3_bc_actor_loss",
     "actor_diagnostics",
+    "ProposalPolicy",
+    "ReferenceProposal",
 ]

@@ -118,10 +118,48 @@ class FusedTD3:
         critic, _ = self._critic_module()
         return list(critic.in_keys)
 
+    # -- action proposals (rlshape.objectives.proposals) ------------------------------
+    def set_bootstrap_proposal(self, proposal: Callable[[Tensor], Tensor] | None) -> None:
+        """Let ``proposal(s') -> a'`` (e.g. a frozen BC actor,
+        :class:`~rlshape.objectives.proposals.ReferenceProposal`) compete with the
+        target actor in the bootstrap: ``max(min_i Q'_tot,i(s', π'(s')+ε),
+        min_i Q'_tot,i(s', proposal(s')))`` (IBRL). ``None`` restores TD3's target.
+        Needs the fused update (``fused=True`` and networks it covers)."""
+        if proposal is not None and self.fused_plan() is None:
+            raise ValueError("a bootstrap proposal needs the fused TD3 update (fused=True "
+                             "and an MLP actor and critic); this loss runs TorchRL's own code")
+        object.__setattr__(self, "bootstrap_proposal", proposal)
+
+    @torch.no_grad()
+    def action_values(self, tensordict: TensorDictBase, actions: list[Tensor]) -> Tensor:
+        """``min_i Q_tot,i(s, a)`` of the online critics for each candidate action
+        in ``actions`` (each ``[*B, act_dim]``, states from ``tensordict``):
+        ``[len(actions), *B]``. ``Q_tot = Q̃ + k_t·Φ`` with a potential."""
+        plan = self.fused_plan()
+        if plan is None:
+            raise ValueError("action_values needs the fused TD3 update (fused=True and an "
+                             "MLP actor and critic)")
+        _, critic, prefix = plan
+        params = self._params(self.qvalue_network_params, prefix)
+        return torch.stack([self._min_total_q(critic, params, tensordict, a, None)
+                            for a in actions])
+
+    def _min_total_q(self, critic: MLPPlan, params: TensorDictBase, tensordict: TensorDictBase,
+                     action: Tensor, prefix: NestedKey | None) -> Tensor:
+        x, inputs = self._critic_inputs(critic, tensordict, action, prefix=prefix)
+        q = critic(params, x.expand(self.num_qvalue_nets, *x.shape), copies=True)
+        phi = self._potential_at(inputs, action.shape[:-1], None)
+        if phi is not None:
+            q = q + phi
+        return q.squeeze(-1).min(0)[0]
+
     # -- losses -------------------------------------------------------------------
     def value_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict]:
         plan = self.fused_plan()
         if plan is None or self._maybe_get_priority_weight(tensordict) is not None:
+            if self.__dict__.get("bootstrap_proposal") is not None:
+                raise ValueError("a bootstrap proposal needs the fused TD3 update; this batch "
+                                 "carries priority weights, which only TorchRL's code handles")
             return TD3Loss.value_loss(self, tensordict)
         actor, critic, prefix = plan
         keys = self.tensor_keys
@@ -140,6 +178,11 @@ class FusedTD3:
             if phi is not None:
                 q_next = q_next + phi
             next_value = q_next.squeeze(-1).min(0)[0]
+            proposal = self.__dict__.get("bootstrap_proposal")
+            if proposal is not None:  # IBRL: the better of π'(s')+ε and π_ref(s')
+                ref_action = proposal(next_obs).clamp(self.min_action, self.max_action)
+                next_value = torch.maximum(next_value, self._min_total_q(
+                    critic, target_q, tensordict, ref_action, "next"))
         tensordict.set(("next", keys.state_action_value), next_value.unsqueeze(-1))
         x, inputs = self._critic_inputs(critic, tensordict, None)
         params = self._params(self.qvalue_network_params, prefix)

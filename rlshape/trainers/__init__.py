@@ -13,6 +13,7 @@ from rlshape.trainers.hooks import (
     DemoActorStates,
     EvaluationHook,
     LossLogHook,
+    ReferenceProposalHook,
     ScaleScheduleHook,
     ShapingReplayHook,
     TargetUpdateHook,
@@ -36,7 +37,8 @@ def __getattr__(name: str):
 
 __all__ = [
     "BCPretrainHook", "CheckpointHook", "DemoActorStates", "EvaluationHook", "LossLogHook",
-    "NonFiniteLossError", "ScaleScheduleHook", "ShapingReplayHook", "ShapingRun",
+    "NonFiniteLossError", "ReferenceProposalHook", "ScaleScheduleHook", "ShapingReplayHook",
+    "ShapingRun",
     "ShapingSACStepper", "ShapingTD3Stepper", "TargetUpdateHook", "check_finite",
     "latest_checkpoint", "load_checkpoint", "make_shaping_trainer", "save_checkpoint",
 ]

@@ -41,12 +41,14 @@ from rlshape.objectives import (
     pretrain_bc,
     td3_bc_actor_loss,
 )
+from rlshape.objectives.proposals import ProposalPolicy, ReferenceProposal
 from rlshape.optim import make_adam
 from rlshape.runs import (
     RunRecorder,
     fit_potential_from_config,
     make_task,
     schedule_from_config,
+    use_proposal,
     seed_everything,
     select_device,
     validate_config,
@@ -55,6 +57,7 @@ from rlshape.trainers.checkpoint import CheckpointHook, latest_checkpoint, load_
 from rlshape.trainers.hooks import (
     BCPretrainHook,
     DemoActorStates,
+    ReferenceProposalHook,
     EvaluationHook,
     LossLogHook,
     ScaleScheduleHook,
@@ -210,6 +213,7 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
                              lr=section.critic_lr)
 
     # 5. Replay: 1-step (+ n-step) buffer, demo buffer for the actor, cached Φ(s,a)
+    acting, reference = actor, None  # the policy that acts and is evaluated
     if algo == "td3":
         actor_demos = potential is not None or hybrid  # demo states in the actor update
         # demo transitions in the critic batches for every method that uses the demos
@@ -221,7 +225,12 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
             demo_batch_size=section.demo_batch_size if actor_demos else 0, potential=potential,
             demo_critic_fraction=section.demo_critic_fraction if critic_demos else 0.0,
             device=device)
-        policy = make_exploration_policy(actor, action_spec, noise_std=section.exploration_noise,
+        # IBRL-style proposals: a frozen copy of the BC actor competes with π (proposals.py)
+        reference = ReferenceProposal(actor) if use_proposal(cfg) else None
+        if reference is not None:
+            loss.set_bootstrap_proposal(reference)
+            acting = ProposalPolicy(actor, reference, loss)
+        policy = make_exploration_policy(acting, action_spec, noise_std=section.exploration_noise,
                                          random_prob=section.random_action_prob, device=device)
     else:
         replay = ShapingReplay(
@@ -260,6 +269,8 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
                                     progress=cfg.progress, seed=cfg.seed, **bc_kwargs),
                             target_updater)
         bc.register(trainer)
+    if reference is not None:  # after BC: the reference is the BC actor, then frozen
+        ReferenceProposalHook(reference, actor).register(trainer)
     ckpt_cfg = cfg.get("checkpoint") or {}
     checkpointing = CheckpointHook(run_dir / "checkpoints", every=ckpt_cfg.get("every"),
                                    keep=int(ckpt_cfg.get("keep", 2)),
@@ -272,13 +283,16 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
             return {"alpha": loss.log_alpha.exp().item(), "potential_scale": schedule(step)}
         row = {"potential_scale": schedule(step),
                "potential_k": float(potential.scale) if potential is not None else 0.0}
+        if isinstance(acting, ProposalPolicy):  # share of states where π_ref's action won
+            row["proposal/reference_share"] = round(acting.reference_share, 4)
+            acting.reset_share()
         if cfg.diagnostics and len(replay) > 0:  # ∇Q̃ vs ∇Φ at π(s), drift from the demos
             diag = actor_diagnostics(loss, actor, replay.buffer.sample(), diag_demos)
             row.update({f"diag/{k}": round(v, 5) for k, v in diag.items()})
         return row
 
     evaluation = EvaluationHook(
-        recorder, partial(evaluate, eval_env, actor, num_episodes=cfg.env.eval_episodes,
+        recorder, partial(evaluate, eval_env, acting, num_episodes=cfg.env.eval_episodes,
                           max_steps=cfg.env.horizon),
         every=cfg.env.eval_every, total_frames=cfg.env.total_frames, extra=extra_columns)
     evaluation.register(trainer)

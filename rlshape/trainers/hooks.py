@@ -188,6 +188,32 @@ class BCPretrainHook(TrainerHookBase):
         trainer.register_module(name, self)
 
 
+class ReferenceProposalHook(TrainerHookBase):
+    """At the Trainer's ``setup`` (after BC pre-training), copy the actor into the
+    frozen :class:`~rlshape.objectives.proposals.ReferenceProposal`, once; its
+    weights are checkpointed with this hook, so a resumed run keeps its reference."""
+
+    def __init__(self, reference: Any, actor: Any) -> None:
+        self.reference, self.actor = reference, actor
+        self.done = False
+
+    def __call__(self) -> None:
+        if not self.done:
+            self.reference.copy_from(self.actor)
+            self.done = True
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"done": self.done, "reference": self.reference.state_dict()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.done = bool(state_dict["done"])
+        self.reference.load_state_dict(state_dict["reference"])
+
+    def register(self, trainer: Any, name: str = "reference_proposal") -> None:
+        trainer.register_op("setup", self)
+        trainer.register_module(name, self)
+
+
 class TargetUpdateHook(TrainerHookBase):
     """One ``target_updater.step()`` after the optimisation steps of each
     collected batch (Algorithm 2 lines 20-22)."""
@@ -321,4 +347,4 @@ class EvaluationHook(TrainerHookBase):
 
 
 __all__ = ["BCPretrainHook", "DemoActorStates", "EvaluationHook", "LossLogHook",
-           "ScaleScheduleHook", "ShapingReplayHook", "TargetUpdateHook"]
+           "ReferenceProposalHook", "ScaleScheduleHook", "ShapingReplayHook", "TargetUpdateHook"]

@@ -1,0 +1,114 @@
+"""Action proposals from a frozen reference policy (IBRL, Hu et al. 2023): an
+option beyond the thesis, on by default in the TD3 recipe for shaped methods.
+
+Why. A BC-initialised actor is competent before RL starts, but its first updates
+follow a critic that has not learned anything yet: within a few hundred updates
+the actor drifts away from the demonstrated actions (‖π(s_d) − a_d‖ ≈ 1.5 after
+100 actor updates on Fetch PickAndPlace) and the task's only reward is lost. On
+tasks where random exploration never finds the goal again, it never recovers.
+
+What. A frozen copy of the BC actor, π_ref, proposes an action beside the RL
+actor's, and the critic decides between them by the *total* value
+``Q_tot = Q̃ + k·Φ`` (eq 3.20; ``Q_tot = Q`` without a potential):
+
+* acting and evaluation: ``a = argmax_{a ∈ {π(s), π_ref(s)}} min_i Q_tot,i(s, a)``
+  (:class:`ProposalPolicy`; the exploration noise is added afterwards);
+* bootstrap target (eq 4.6): ``ỹ = r − k·Φ(s,a) + γ(1−term)·max_{a' ∈ {π'(s')+ε,
+  π_ref(s')}} min_i Q'_tot,i(s', a')`` (:meth:`FusedTD3.set_bootstrap_proposal`).
+
+The RL actor's own loss is unchanged (eq 4.7). The choice is greedy in ``Q_tot``,
+so π_ref acts only where the critic rates its action higher than π's: once π is
+better, π acts. The demonstrator sets a floor, not a target, unlike the
+TD3+BC(λ) term of eq 5.1.
+"""
+from __future__ import annotations
+
+import copy
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import Tensor
+
+__all__ = ["ReferenceProposal", "ProposalPolicy"]
+
+
+class ReferenceProposal(torch.nn.Module):
+    """A frozen copy of a deterministic actor that proposes actions.
+
+    Args:
+        actor: the actor to copy (``"observation"`` → ``"action"``, or its own
+            in/out keys). Call :meth:`copy_from` to refresh the copy, e.g. after
+            BC pre-training; the copy is never trained.
+
+    Calling it on an observation tensor ``[*B, obs_dim]`` returns the proposed
+    action ``[*B, act_dim]``. Its weights are in its ``state_dict`` (checkpoints).
+    """
+
+    def __init__(self, actor: TensorDictModuleBase) -> None:
+        super().__init__()
+        if len(actor.in_keys) != 1 or len(actor.out_keys) < 1:
+            raise ValueError(f"a reference proposal needs an actor with one in_key (the "
+                             f"observation), got in_keys {actor.in_keys}")
+        self.reference = copy.deepcopy(actor).requires_grad_(False).eval()
+        self.in_key, self.action_key = actor.in_keys[0], actor.out_keys[-1]
+
+    @torch.no_grad()
+    def copy_from(self, actor: TensorDictModuleBase) -> None:
+        """Copy ``actor``'s current weights into the frozen reference."""
+        self.reference.load_state_dict(actor.state_dict())
+
+    @torch.no_grad()
+    def forward(self, observation: Tensor) -> Tensor:
+        from tensordict import TensorDict
+
+        td = TensorDict({self.in_key: observation}, observation.shape[:-1])
+        return self.reference(td).get(self.action_key)
+
+
+class ProposalPolicy(TensorDictModuleBase):
+    """``a = argmax_{a ∈ {π(s), π_ref(s)}} min_i Q_tot,i(s, a)`` (IBRL's actor).
+
+    Args:
+        actor: the RL actor π (a TensorDictModule writing ``action_key``).
+        proposal: the frozen reference (:class:`ReferenceProposal`).
+        loss: a TD3 loss with :meth:`~rlshape.objectives.fused_td3.FusedTD3.action_values`
+            (``FusedTD3Loss`` or ``PotentialShapingLoss(TD3Loss, ...)``), whose
+            online critics score the two candidates.
+
+    Keys: reads the actor's in_keys, writes its action key. :attr:`reference_share`
+    is the share of calls (states) where π_ref's action won since the last
+    :meth:`reset_share`.
+    """
+
+    def __init__(self, actor: TensorDictModuleBase, proposal: ReferenceProposal,
+                 loss: torch.nn.Module) -> None:
+        super().__init__()
+        if not hasattr(loss, "action_values"):
+            raise TypeError(f"ProposalPolicy needs a TD3 loss with action_values(); "
+                            f"{type(loss).__name__} has none")
+        self.actor, self.proposal = actor, proposal
+        object.__setattr__(self, "_loss", loss)  # not a submodule: no second copy in state_dict
+        self.in_keys = list(actor.in_keys)
+        self.out_keys = [actor.out_keys[-1]]
+        self._chosen, self._seen = 0, 0
+
+    @property
+    def reference_share(self) -> float:
+        return self._chosen / self._seen if self._seen else float("nan")
+
+    def reset_share(self) -> None:
+        self._chosen, self._seen = 0, 0
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action_key = self.out_keys[0]
+        obs = tensordict.get(self.proposal.in_key)
+        rl = self.actor(tensordict.select(*self.in_keys).clone()).get(action_key)
+        ref = self.proposal(obs)
+        values = self._loss.action_values(tensordict.select(*self.in_keys), [rl, ref])
+        take_ref = values[1] > values[0]
+        self._chosen += int(take_ref.sum())
+        self._seen += take_ref.numel()
+        tensordict.set(action_key, torch.where(take_ref.unsqueeze(-1), ref, rl))
+        return tensordict
