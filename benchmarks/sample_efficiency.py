@@ -9,11 +9,15 @@ cluster). Every cell writes into its own folder
     <out>/runs/<task>/<quality>/<method>/seed<k>/   (metrics.csv, summary.json, actor.pt, ...)
 
 and runs with ``skip_done=true``: a cell whose ``summary.json`` exists returns at
-once, a cell without one (killed earlier) is cleared and rerun from scratch. So the
-same command resumes an interrupted matrix, and a larger matrix reuses the cells
-of a smaller one. A tqdm bar counts the cells' ``summary.json`` files while the
+once; a cell without one (killed earlier) continues from its latest checkpoint
+(``--checkpoint-every`` env steps apart, and one written on SIGTERM), or is rerun
+from scratch when it has none (or with ``--checkpoint-every 0``). So the same
+command resumes an interrupted matrix across sessions, and a larger matrix reuses
+the cells of a smaller one. Run long matrices from a fixed commit (e.g. a
+``git worktree``), so code edited meanwhile does not leak into running cells; the
+commit is recorded. A tqdm bar counts the cells' ``summary.json`` files while the
 multirun runs; its output goes to ``<out>/logs/``. Each invocation is recorded in
-``<out>/harness.json`` (command, multirun command, cells, wall time), and
+``<out>/harness.json`` (command, multirun command, git commit, cells, wall time), and
 ``benchmarks/report.py`` then writes the curves and tables next to ``runs/``.
 
     python benchmarks/sample_efficiency.py --tasks peg2d --qualities suboptimal \\
@@ -99,7 +103,8 @@ def check_overrides(overrides: list[str]) -> None:
 
 
 def hydra_arguments(out: Path, tasks: list[str], qualities: list[str], methods: list[str],
-                    seeds: list[int], launcher: str, jobs: int, extra: list[str]) -> list[str]:
+                    seeds: list[int], launcher: str, jobs: int, extra: list[str],
+                    checkpoint_every: int | None = None) -> list[str]:
     """The multirun's command-line arguments for ``recipes/td3_shaping.py``."""
     runs = out / "runs"  # relative to the repo root (the subprocess's cwd) when inside it
     sweep_dir = runs.relative_to(ROOT) if runs.is_relative_to(ROOT) else runs
@@ -109,7 +114,29 @@ def hydra_arguments(out: Path, tasks: list[str], qualities: list[str], methods: 
     return [*args, f"env={','.join(tasks)}", f"method={','.join(methods)}",
             f"demos.quality={','.join(qualities)}", f"seed={','.join(map(str, seeds))}",
             "skip_done=true", "progress=false", f"hydra.sweep.dir={sweep_dir}",
-            f"hydra.sweep.subdir={SUBDIR}", *extra]
+            f"hydra.sweep.subdir={SUBDIR}", *resume_overrides(checkpoint_every), *extra]
+
+
+def resume_overrides(checkpoint_every: int | None) -> list[str]:
+    """Recipe overrides that make an interrupted cell continue from its latest
+    checkpoint (``checkpoint.every`` env steps apart, and on SIGTERM) instead of
+    restarting; none for ``None`` (a killed cell is then rerun from scratch)."""
+    if checkpoint_every is None:
+        return []
+    return [f"checkpoint.every={int(checkpoint_every)}", "resume=true"]
+
+
+def git_commit() -> dict:
+    """The commit the cells run from, and whether the tree had local changes
+    (``{"commit": None}`` outside a git checkout)."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                                text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=ROOT, capture_output=True, text=True, check=True).stdout
+        return {"commit": commit, "dirty": bool(dirty.strip())}
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None}
 
 
 def recipe_entry(recipe: str, hydra_args: list[str]) -> None:
@@ -219,6 +246,10 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                              "basic, submitit_slurm, submitit_local")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
                         "sample_efficiency", help="output folder (runs/ and the reports)")
+    parser.add_argument("--checkpoint-every", type=int, default=20000, metavar="STEPS",
+                        help="each cell checkpoints every STEPS env steps (and on SIGTERM) and "
+                             "an interrupted cell resumes from its checkpoint; 0: no checkpoints, "
+                             "an interrupted cell restarts (default: 20000)")
     parser.add_argument("--no-report", action="store_true",
                         help="do not run benchmarks/report.py at the end")
     parser.add_argument("--dry-run", action="store_true",
@@ -233,6 +264,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     args, extra = parse_args(argv)
     check_overrides(extra)
+    if args.checkpoint_every < 0:
+        raise SystemExit(f"--checkpoint-every={args.checkpoint_every} must be >= 0 env steps")
+    every = args.checkpoint_every or None
     out = args.out.resolve()
     cells: list[Cell] = [(t, q, m, s) for t in args.tasks for q in args.qualities
                          for m in args.methods for s in args.seeds]
@@ -244,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def hydra_args() -> list[str]:
         return hydra_arguments(out, args.tasks, args.qualities, args.methods, args.seeds,
-                               launcher, args.jobs, extra)
+                               launcher, args.jobs, extra, every)
 
     if args.dry_run:
         print("cells to run:", *todo, sep="\n  ")
@@ -272,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
         record(out, {
             "command": shlex.join(["python", "benchmarks/sample_efficiency.py", *argv]),
             "multirun": shlex.join(["python", str(RECIPE.relative_to(ROOT)), *hydra_args()]),
-            "launcher": launcher, "jobs": args.jobs, "started": started,
+            **git_commit(), "launcher": launcher, "jobs": args.jobs, "started": started,
             "wall_s": round(time.time() - t0, 1), "returncode": rc,
             "cells": [list(c) for c in cells], "unfinished": [list(c) for c in missing]})
     if rc or missing:

@@ -162,6 +162,11 @@ def clear_partial_run(run_dir: str | Path) -> None:
     shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
 
 
+def has_checkpoint(run_dir: str | Path) -> bool:
+    """Whether ``run_dir/checkpoints`` names a checkpoint (``latest.json``)."""
+    return (Path(run_dir) / "checkpoints" / "latest.json").is_file()
+
+
 def seed_everything(seed: int, *, deterministic: bool = False) -> None:
     """Seed torch, numpy and ``random`` from ``seed``.
 
@@ -223,23 +228,6 @@ AUTO_SCALE_DEFAULTS: dict[str, Any] = {"auto_scale_rule": "gradient",
                                        "auto_scale_gradient": 1.0, "auto_scale_target": 0.2}
 
 
-#: td3.proposal values: auto = bc for shaped, BC-initialised TD3 runs, else none
-PROPOSALS = ("auto", "bc", "none")
-
-
-def use_proposal(cfg: Any) -> bool:
-    """Whether a TD3 recipe config uses the BC actor as an action proposal
-    (:mod:`rlshape.objectives.proposals`): ``td3.proposal=bc``, or ``auto`` with a
-    potential, BC pre-training and no TD3+BC(λ) term."""
-    if "td3" not in cfg:
-        return False
-    choice = cfg.td3.get("proposal", "none")
-    if choice == "auto":
-        return (cfg.potential.kind not in (None, "none") and cfg.bc.epochs > 0
-                and cfg.td3.get("bc_lambda") is None and not cfg.bc.get("only", False))
-    return choice == "bc"
-
-
 def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     """Refuse a recipe config whose values contradict each other or the task.
 
@@ -295,6 +283,8 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
         if not isinstance(section.get(key, False), bool):
             problems.append(f"{algo}.{key}={section.get(key)!r} must be true or false")
     bc = cfg.get("bc")
+    from rlshape.objectives.proposals import PROPOSALS
+
     proposal = section.get("proposal", "none") if algo == "td3" else "none"
     if proposal not in PROPOSALS:
         problems.append(f"td3.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")

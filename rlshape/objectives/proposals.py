@@ -30,7 +30,11 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 
-__all__ = ["ReferenceProposal", "ProposalPolicy"]
+__all__ = ["PROPOSALS", "ReferenceProposal", "ProposalPolicy"]
+
+#: the TD3 recipe's ``td3.proposal`` values: ``bc`` (the BC actor proposes),
+#: ``none`` (the thesis's TD3), ``auto`` (``bc`` for shaped, BC-initialised runs)
+PROPOSALS = ("auto", "bc", "none")
 
 
 class ReferenceProposal(torch.nn.Module):

@@ -48,7 +48,6 @@ from rlshape.runs import (
     fit_potential_from_config,
     make_task,
     schedule_from_config,
-    use_proposal,
     seed_everything,
     select_device,
     validate_config,
@@ -133,6 +132,19 @@ def _trainer(cfg: Any, collector: Collector, loss: Any, stepper: Any) -> Trainer
                        optimization_stepper=stepper, logger=None,
                        progress_bar=bool(cfg.progress), seed=None, checkpoint=Checkpoint(),
                        auto_log_optim_steps=False)
+
+
+def use_proposal(cfg: Any) -> bool:
+    """Whether a TD3 recipe config uses the BC actor as an action proposal
+    (:mod:`rlshape.objectives.proposals`): ``td3.proposal=bc``, or ``auto`` with a
+    potential, BC pre-training and no TD3+BC(λ) term."""
+    if "td3" not in cfg:
+        return False
+    choice = cfg.td3.get("proposal", "none")
+    if choice == "auto":
+        return (cfg.potential.kind not in (None, "none") and cfg.bc.epochs > 0
+                and cfg.td3.get("bc_lambda") is None and not cfg.bc.get("only", False))
+    return choice == "bc"
 
 
 def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None = None
@@ -326,4 +338,4 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
     return run
 
 
-__all__ = ["ShapingRun", "make_shaping_trainer"]
+__all__ = ["ShapingRun", "make_shaping_trainer", "use_proposal"]

@@ -1,0 +1,191 @@
+"""Action proposals from a frozen BC actor (IBRL; rlshape.objectives.proposals).
+
+Checked against the definitions directly, with the networks' own modules:
+* acting: a = argmax over {π(s), π_ref(s)} of min_i (Q̃_i + k·Φ)(s, a);
+* bootstrap: ỹ = r − k·Φ(s,a) + γ(1−term)·max(min_i Q'_tot,i(s', π'(s')+ε),
+  min_i Q'_tot,i(s', π_ref(s'))) (eq 4.6 with the second candidate).
+"""
+from __future__ import annotations
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.modules import MLP
+from torchrl.objectives import TD3Loss
+
+from rlshape.objectives import FusedTD3Loss, PotentialShapingLoss, ProposalPolicy, ReferenceProposal
+from rlshape.runs import validate_config
+from rlshape.trainers.builder import use_proposal
+from rlshape.trainers.hooks import ReferenceProposalHook
+
+from helpers import linear_potential
+from test_torchrl_parity import ACT, OBS, SPEC, make_data, make_nets
+
+GAMMA, K = 0.9, 0.5
+W_PHI = [0.3, -0.2, 0.1, 0.7, -0.4]
+
+
+def shaped_loss(potential: bool = True):
+    actor, critic = make_nets("td3")
+    kw = dict(actor_network=actor, qvalue_network=critic, action_spec=SPEC,
+              loss_function="l2", num_qvalue_nets=2, policy_noise=0.2, noise_clip=0.5)
+    loss = (PotentialShapingLoss(TD3Loss, potential=linear_potential(W_PHI), scale=K, **kw)
+            if potential else FusedTD3Loss(**kw))
+    loss.make_value_estimator(gamma=GAMMA)
+    assert loss.fused_plan() is not None
+    return loss, actor, critic
+
+
+def other_actor(seed: int = 5) -> TensorDictModule:
+    torch.manual_seed(seed)
+    return TensorDictModule(nn.Sequential(MLP(OBS, ACT, num_cells=[8]), nn.Tanh()),
+                            ["observation"], ["action"])
+
+
+def phi(obs, act):
+    return (torch.cat([obs, act], -1) * torch.tensor(W_PHI)).sum(-1)
+
+
+def min_q_total(loss, critic, params, obs, act, with_phi=True):
+    """min_i (Q̃_i + k·Φ)(s, a) from the critic module itself, copy by copy."""
+    values = []
+    for i in range(loss.num_qvalue_nets):
+        with params[i].to_module(critic):
+            q = critic(TensorDict({"observation": obs, "action": act}, obs.shape[:1])).get(
+                "state_action_value").squeeze(-1)
+        values.append(q + (K * phi(obs, act) if with_phi else 0.0))
+    return torch.stack(values).min(0)[0]
+
+
+def test_reference_proposal_is_a_frozen_copy():
+    actor = other_actor(1)
+    ref = ReferenceProposal(actor)
+    obs = torch.randn(7, OBS)
+    expected = actor(TensorDict({"observation": obs}, [7])).get("action")
+    torch.testing.assert_close(ref(obs), expected)
+    assert not any(p.requires_grad for p in ref.parameters())
+    with torch.no_grad():  # the actor moves on; the copy does not follow until copy_from
+        for p in actor.parameters():
+            p.add_(1.0)
+    torch.testing.assert_close(ref(obs), expected)
+    ref.copy_from(actor)
+    torch.testing.assert_close(ref(obs), actor(TensorDict({"observation": obs}, [7])).get("action"))
+    with pytest.raises(ValueError, match="one in_key"):
+        ReferenceProposal(TensorDictModule(nn.Identity(), ["a", "b"], ["action"]))
+
+
+@pytest.mark.parametrize("potential", [True, False], ids=["shaped", "stock"])
+def test_action_values_are_the_min_over_copies_of_q_total(potential):
+    loss, _, critic = shaped_loss(potential)
+    qcritic = loss.qvalue_network.critic if potential else loss.qvalue_network
+    params = loss.qvalue_network_params.get("critic") if potential else loss.qvalue_network_params
+    obs, a1, a2 = torch.randn(9, OBS), torch.rand(9, ACT) * 2 - 1, torch.rand(9, ACT) * 2 - 1
+    values = loss.action_values(TensorDict({"observation": obs}, [9]), [a1, a2])
+    assert values.shape == (2, 9)
+    for i, a in enumerate((a1, a2)):
+        torch.testing.assert_close(values[i], min_q_total(loss, qcritic, params, obs, a, potential))
+
+
+def test_bootstrap_takes_the_better_of_the_two_candidates():
+    loss, actor, _ = shaped_loss()
+    data = make_data((16,))
+    torch.manual_seed(3)
+    _, plain = loss.value_loss(data.clone())
+    ref = ReferenceProposal(other_actor(8))  # wins on 11 of the 16 rows
+    loss.set_bootstrap_proposal(ref)
+    torch.manual_seed(3)  # the same target-policy noise
+    _, meta = loss.value_loss(data.clone())
+
+    critic = loss.qvalue_network.critic
+    target = loss.target_qvalue_network_params.get("critic")
+    next_obs = data["next", "observation"]
+    ref_value = min_q_total(loss, critic, target, next_obs, ref(next_obs).clamp(-1, 1))
+    next_value = torch.maximum(plain["next_state_value"], ref_value)
+    torch.testing.assert_close(meta["next_state_value"], next_value)
+    assert (ref_value > plain["next_state_value"]).any() and (ref_value < plain["next_state_value"]).any()
+    # eq 4.6: ỹ = r − k·Φ(s,a) + γ(1−term)(min Q̃' + kΦ)(s', a*); the loss compares
+    # Q̃ + kΦ(s,a) with ỹ + kΦ(s,a), which is the target it reports
+    not_term = 1.0 - data["next", "terminated"].float().squeeze(-1)
+    y_tilde = (data["next", "reward"].squeeze(-1) - K * phi(data["observation"], data["action"])
+               + GAMMA * not_term * next_value)
+    torch.testing.assert_close(meta["target_value"] - K * phi(data["observation"], data["action"]),
+                               y_tilde)
+    loss.set_bootstrap_proposal(None)
+    torch.manual_seed(3)
+    torch.testing.assert_close(loss.value_loss(data.clone())[1]["next_state_value"],
+                               plain["next_state_value"])
+
+
+def test_bootstrap_proposal_needs_the_fused_update():
+    actor, critic = make_nets("td3")
+    loss = FusedTD3Loss(actor_network=actor, qvalue_network=critic, action_spec=SPEC, fused=False)
+    with pytest.raises(ValueError, match="fused TD3 update"):
+        loss.set_bootstrap_proposal(ReferenceProposal(actor))
+
+
+def test_proposal_policy_acts_greedily_in_q_total():
+    loss, actor, _ = shaped_loss()
+    ref = ReferenceProposal(other_actor(11))
+    policy = ProposalPolicy(actor, ref, loss)
+    obs = torch.randn(32, OBS)
+    td = policy(TensorDict({"observation": obs}, [32]))
+    rl = actor(TensorDict({"observation": obs}, [32])).get("action")
+    values = loss.action_values(TensorDict({"observation": obs}, [32]), [rl, ref(obs)])
+    take = values[1] > values[0]
+    assert 0 < int(take.sum()) < 32  # both candidates win somewhere
+    torch.testing.assert_close(td["action"], torch.where(take.unsqueeze(-1), ref(obs), rl))
+    assert policy.reference_share == pytest.approx(take.float().mean().item())
+    policy.reset_share()
+    one = policy(TensorDict({"observation": obs[0]}, []))  # an unbatched env step
+    assert one["action"].shape == (ACT,) and policy.reference_share in (0.0, 1.0)
+    assert not any(n.startswith("_loss") for n, _ in policy.named_parameters())
+    with pytest.raises(TypeError, match="action_values"):
+        ProposalPolicy(actor, ref, nn.Linear(2, 2))
+
+
+def test_reference_hook_copies_once_and_checkpoints_the_reference():
+    actor = other_actor(2)
+    ref = ReferenceProposal(other_actor(3))
+    hook = ReferenceProposalHook(ref, actor)
+    hook()  # Trainer setup, after BC
+    obs = torch.randn(4, OBS)
+    bc_action = actor(TensorDict({"observation": obs}, [4])).get("action")
+    torch.testing.assert_close(ref(obs), bc_action)
+    state = hook.state_dict()
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.mul_(-2.0)
+    hook()  # done: not copied again
+    torch.testing.assert_close(ref(obs), bc_action)
+    fresh = ReferenceProposalHook(ReferenceProposal(other_actor(4)), actor)
+    fresh.load_state_dict(state)  # resume: the checkpointed reference, no new copy
+    fresh()
+    torch.testing.assert_close(fresh.reference(obs), bc_action)
+
+
+def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False):
+    return OmegaConf.create({
+        "env": {"name": "reach2d", "horizon": 20},
+        "potential": {"kind": kind},
+        "bc": {"epochs": bc_epochs, "only": only},
+        "td3": {"proposal": proposal, "bc_lambda": bc_lambda, "nstep": 1,
+                "demo_batch_size": 8},
+    })
+
+
+def test_recipe_proposal_choice():
+    assert use_proposal(_cfg())  # the default: shaped + BC-init
+    assert not use_proposal(_cfg(kind="none"))  # TD3+BC-init stays the thesis baseline
+    assert not use_proposal(_cfg(bc_epochs=0))
+    assert not use_proposal(_cfg(kind="none", bc_lambda=1e-4))
+    assert not use_proposal(_cfg(proposal="none"))  # the thesis's behaviour, one override away
+    assert use_proposal(_cfg(kind="none", proposal="bc"))  # IBRL without a potential
+    assert not use_proposal(OmegaConf.create({"sac": {}, "potential": {"kind": "nf"}}))
+    with pytest.raises(ValueError, match="td3.proposal='best' must be one of auto, bc, none"):
+        validate_config(_cfg(proposal="best"), 100)
+    with pytest.raises(ValueError, match="td3.proposal=bc needs bc.epochs > 0"):
+        validate_config(_cfg(proposal="bc", bc_epochs=0), 100)
+    validate_config(_cfg(), 100)
