@@ -137,6 +137,7 @@ def make_critic(
     device: torch.device | str = "cpu",
     layer_norm: bool = False,
     obs_stats: ObsStats | None = None,
+    initial_value: float | None = None,
 ) -> ValueOperator:
     """Q(s, a) MLP. Keys: ``"observation"``, ``"action"`` → ``"state_action_value"``.
 
@@ -147,6 +148,9 @@ def make_critic(
     The fused update (:mod:`rlshape.objectives.fused_plan`) covers these layers.
     ``obs_stats`` (loc, scale): the observation columns of the input are
     standardised (:class:`Standardized`; the action columns pass unchanged).
+    ``initial_value``: the output layer's bias starts there (its weights keep
+    their default init), e.g. the pessimistic ``r_min / (1 − γ)`` of
+    :func:`pessimistic_value`; ``None``: PyTorch's default init.
     """
     if layer_norm and not hidden:
         raise ValueError("layer_norm=True needs at least one hidden layer")
@@ -154,8 +158,26 @@ def make_critic(
                 norm_kwargs=[{"normalized_shape": h} for h in hidden]) if layer_norm else {}
     mlp = MLP(in_features=observation_dim + action_dim, out_features=1,
               num_cells=list(hidden), activation_class=nn.ReLU, device=device, **norm)
+    if initial_value is not None:
+        last = [m for m in mlp.modules() if isinstance(m, nn.Linear)][-1]
+        with torch.no_grad():
+            last.bias.fill_(float(initial_value))
     return ValueOperator(_normalized(mlp, obs_stats, observation_dim, action_dim),
                          in_keys=["observation", "action"])
+
+
+def pessimistic_value(gamma: float, reward_min: float = -1.0) -> float:
+    """``r_min / (1 − γ)``: the value of never reaching the goal under a reward of
+    ``r_min`` per step, the lowest value the sparse tasks have.
+
+    A critic that starts near 0 is *optimistic* on a −1-per-step task: every action
+    it has not seen looks better than the demonstrated ones, whose values it has
+    already pulled down, so a BC-initialised actor is drawn off the demonstrations
+    within its first updates. Started at this floor, unseen actions look like
+    failures, and values rise only where the data reach the goal."""
+    if not 0.0 <= gamma < 1.0:
+        raise ValueError(f"gamma={gamma} must be in [0, 1)")
+    return float(reward_min) / (1.0 - float(gamma))
 
 
 def make_exploration_policy(
@@ -183,6 +205,7 @@ def make_exploration_policy(
 
 
 __all__ = ["make_td3_actor", "make_sac_actor", "make_critic", "make_exploration_policy",
+           "pessimistic_value",
            "make_potential", "Standardized", "observation_stats"]
 
 

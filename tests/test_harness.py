@@ -139,6 +139,37 @@ def test_harness_skips_finished_cells_and_reruns_killed_ones(tmp_path):
     assert (tmp_path / "reach2d_optimal.png").stat().st_size > 0
 
 
+def test_harness_resumes_an_interrupted_cell_from_its_checkpoint(tmp_path):
+    """A cell stopped after its checkpoint at 200 env steps (simulated: summary.json
+    removed, latest.json pointed back at step 200) continues from that checkpoint
+    when the same command is run again: its step-0 row is the one it had, and the
+    run ends at the budget. harness.json records the commit the cells ran from."""
+    import hashlib
+
+    harness(tmp_path, "--methods", "td3", "--checkpoint-every", "200", "--no-report")
+    cell = tmp_path / "runs" / "reach2d" / "optimal" / "td3" / "seed0"
+    ckpts = cell / "checkpoints"
+    assert sorted(p.name for p in ckpts.glob("step_*")) == ["step_000000200", "step_000000400"]
+    first_row = report.read_metrics(cell / "metrics.csv")[0]
+    (cell / "summary.json").unlink()
+    digest = hashlib.sha256((ckpts / "step_000000200" / "checksums.json").read_bytes()).hexdigest()
+    (ckpts / "latest.json").write_text(json.dumps(
+        {"name": "step_000000200", "step": 200, "checksums_sha256": digest}))
+    proc = harness(tmp_path, "--methods", "td3", "--checkpoint-every", "200", "--no-report")
+    assert "1 cells (0 already done)" in proc.stdout
+    log = (tmp_path / "logs" / "multirun.log").read_text()
+    assert f"resumed from {ckpts / 'step_000000200'} at 200 env steps" in log
+    rows = report.read_metrics(cell / "metrics.csv")
+    assert [r["step"] for r in rows] == [0.0, 400.0] and rows[0] == first_row
+    assert json.loads((cell / "summary.json").read_text())["env_steps"] == 400
+    entries = json.loads((tmp_path / "harness.json").read_text())
+    assert all(e["multirun"].count("resume=true") == 1 and "checkpoint.every=200" in e["multirun"]
+               for e in entries)
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                          text=True).stdout.strip()
+    assert entries[-1]["commit"] == (head or None)
+
+
 def test_harness_launcher_choice_and_sweeping_overrides(monkeypatch):
     se = load("sample_efficiency")
     assert se.choose_launcher("auto") == ("joblib", "")
@@ -150,6 +181,10 @@ def test_harness_launcher_choice_and_sweeping_overrides(monkeypatch):
                               ["suboptimal"], ["td3", "bc"], [0, 1], "submitit_slurm", 4, [])
     assert "hydra.launcher.n_jobs=4" not in args and "method=td3,bc" in args
     assert "hydra.sweep.dir=benchmarks/results/x/runs" in args and "seed=0,1" in args
+    assert not any(a.startswith(("resume=", "checkpoint.every=")) for a in args)
+    assert se.resume_overrides(5000) == ["checkpoint.every=5000", "resume=true"]
+    with pytest.raises(SystemExit, match="--checkpoint-every=-1 must be >= 0"):
+        se.main(["--checkpoint-every", "-1", "--dry-run"])
     monkeypatch.setattr(se.importlib.util, "find_spec", lambda name: None)
     launcher, note = se.choose_launcher("auto")
     assert launcher == "basic" and "hydra-joblib-launcher is not installed" in note

@@ -58,6 +58,7 @@ td3:
   demo_batch_size: 128   # demo states added to each actor update (§4.4.2); 0 disables
   demo_critic_fraction: 0.25 # share of each critic batch from demo transitions (real rewards; DDPGfD/RLPD); 0 = thesis (Algorithm 2)
   hidden: [256, 256, 256]
+  critic_init: default   # pessimistic: the critic's output starts at −1/(1−γ), the value of never succeeding, so unseen actions do not look better than demonstrated ones (not in the thesis); default: PyTorch's init
   critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD); not in the thesis
   obs_norm: true          # actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5), as the original code; false = the thesis's text (raw states)
   actor_lr: 1e-3

@@ -32,7 +32,7 @@ from torchrl.trainers import Trainer
 from rlshape.data import ShapingReplay
 from rlshape.evaluation import evaluate
 from rlshape.models import (make_critic, make_exploration_policy, make_sac_actor, make_td3_actor,
-                            observation_stats)
+                            observation_stats, pessimistic_value)
 from rlshape.objectives import (
     FusedSACLoss,
     FusedTD3Loss,
@@ -200,9 +200,11 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
                                obs_stats=stats)
         bc_kwargs = dict(criterion="nll", action_low=action_spec.space.low,
                          action_high=action_spec.space.high)
+    init = section.get("critic_init", "default")  # pessimistic: Q̃ starts at −1/(1−γ)
     critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
                          layer_norm=bool(section.get("critic_layer_norm", False)),
-                         obs_stats=stats)
+                         obs_stats=stats, initial_value=pessimistic_value(section.gamma)
+                         if init == "pessimistic" else None)
 
     # 4. Loss on the shaped MDP, or the stock loss without a potential
     if algo == "td3":
