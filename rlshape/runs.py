@@ -283,11 +283,17 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
         if not isinstance(section.get(key, False), bool):
             problems.append(f"{algo}.{key}={section.get(key)!r} must be true or false")
     bc = cfg.get("bc")
-    from rlshape.objectives.proposals import PROPOSALS
+    from rlshape.objectives.proposals import PROPOSALS, SELECTION_RULES
 
+    init = section.get("critic_init", "default")
+    if init not in ("default", "pessimistic"):
+        problems.append(f"{algo}.critic_init={init!r} must be 'default' or 'pessimistic'")
     proposal = section.get("proposal", "none") if algo == "td3" else "none"
     if proposal not in PROPOSALS:
         problems.append(f"td3.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")
+    elif section.get("proposal_rule", "confident") not in SELECTION_RULES:
+        problems.append(f"td3.proposal_rule={section.get('proposal_rule')!r} must be one of "
+                        f"{', '.join(SELECTION_RULES)}")
     elif proposal == "bc" and (bc is None or bc.epochs <= 0):
         problems.append("td3.proposal=bc needs bc.epochs > 0 (the reference is the BC actor)")
     if bc is not None and bc.get("only") and bc.epochs <= 0:

@@ -129,7 +129,7 @@ def test_bootstrap_proposal_needs_the_fused_update():
 def test_proposal_policy_acts_greedily_in_q_total():
     loss, actor, _ = shaped_loss()
     ref = ReferenceProposal(other_actor(11))
-    policy = ProposalPolicy(actor, ref, loss)
+    policy = ProposalPolicy(actor, ref, loss, rule="greedy")
     obs = torch.randn(32, OBS)
     td = policy(TensorDict({"observation": obs}, [32]))
     rl = actor(TensorDict({"observation": obs}, [32])).get("action")
@@ -189,3 +189,52 @@ def test_recipe_proposal_choice():
     with pytest.raises(ValueError, match="td3.proposal=bc needs bc.epochs > 0"):
         validate_config(_cfg(proposal="bc", bc_epochs=0), 100)
     validate_config(_cfg(), 100)
+
+
+def test_pessimistic_critic_starts_at_the_value_of_never_succeeding():
+    from rlshape.models import make_critic, pessimistic_value
+
+    assert pessimistic_value(0.95) == pytest.approx(-20.0)
+    assert pessimistic_value(0.975, reward_min=-2.0) == pytest.approx(-80.0)
+    with pytest.raises(ValueError, match="gamma=1.0 must be in"):
+        pessimistic_value(1.0)
+    critic = make_critic(OBS, ACT, [16, 16], initial_value=-20.0)
+    loss = FusedTD3Loss(actor_network=other_actor(), qvalue_network=critic, action_spec=SPEC,
+                        num_qvalue_nets=2)
+    # both critic copies keep the floor (TorchRL re-samples each parameter between its
+    # min and max to decorrelate the copies; a one-element bias stays where it is)
+    obs, act = torch.randn(64, OBS), torch.rand(64, ACT) * 2 - 1
+    for i in range(2):
+        with loss.qvalue_network_params[i].to_module(critic):
+            q = critic(TensorDict({"observation": obs, "action": act}, [64]))["state_action_value"]
+        assert abs(q.mean().item() + 20.0) < 1.0 and q.std().item() < 1.0
+    default = make_critic(OBS, ACT, [16, 16])
+    q0 = default(TensorDict({"observation": obs, "action": act}, [64]))["state_action_value"]
+    assert abs(q0.mean().item()) < 1.0
+    with pytest.raises(ValueError, match="td3.critic_init='low' must be"):
+        cfg = _cfg()
+        cfg.td3.critic_init = "low"
+        validate_config(cfg, 100)
+
+
+def test_confident_rule_hands_over_only_where_both_critics_agree():
+    loss, actor, _ = shaped_loss()
+    ref = ReferenceProposal(other_actor(11))
+    obs = torch.randn(64, OBS)
+    td = TensorDict({"observation": obs}, [64])
+    rl = actor(td.clone()).get("action")
+    per_copy = loss.action_values(td, [rl, ref(obs)], copies=True)
+    assert per_copy.shape == (2, 2, 64)
+    torch.testing.assert_close(per_copy.min(1)[0], loss.action_values(td, [rl, ref(obs)]))
+    confident = ProposalPolicy(actor, ref, loss)  # the default rule
+    assert confident.rule == "confident"
+    take_rl = per_copy[0].min(0)[0] > per_copy[1].max(0)[0]
+    greedy_rl = per_copy[0].min(0)[0] >= per_copy[1].min(0)[0]
+    assert 0 < int(take_rl.sum()) < int(greedy_rl.sum())  # stricter than greedy, not empty
+    out = confident(td.clone())["action"]
+    torch.testing.assert_close(out, torch.where(take_rl.unsqueeze(-1), rl, ref(obs)))
+    same = ProposalPolicy(actor, ReferenceProposal(actor), loss)  # π = π_ref: π_ref acts
+    same(td.clone())
+    assert same.reference_share == 1.0
+    with pytest.raises(ValueError, match="rule='best' must be one of confident, greedy"):
+        ProposalPolicy(actor, ref, loss, rule="best")

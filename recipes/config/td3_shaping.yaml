@@ -70,6 +70,7 @@ td3:
   bc_lambda: null        # set (e.g. 0.01) for the TD3+BC(λ) baseline of eq 5.1 (with potential.kind=none)
   q_filter: false        # with bc_lambda: BC only where Q(s,a_demo) > Q(s,π(s))
   proposal: auto         # bc: a frozen copy of the BC actor proposes an action beside π's, in acting and in the bootstrap target, and the critic picks the better by Q̃+k·Φ (IBRL, Hu et al. 2023; not in the thesis); none: the thesis's TD3; auto: bc for shaped methods with BC-init
+  proposal_rule: confident # confident: π acts where min_i Q_tot,i(s,π(s)) > max_i Q_tot,i(s,π_ref(s)) (the twin critics agree it is better); greedy: IBRL's larger min_i Q_tot,i
   policy_noise: 0.2
   noise_clip: 0.5
   exploration_noise: 0.2 # Gaussian noise std, fraction of max action

@@ -131,27 +131,31 @@ class FusedTD3:
         object.__setattr__(self, "bootstrap_proposal", proposal)
 
     @torch.no_grad()
-    def action_values(self, tensordict: TensorDictBase, actions: list[Tensor]) -> Tensor:
+    def action_values(self, tensordict: TensorDictBase, actions: list[Tensor], *,
+                      copies: bool = False) -> Tensor:
         """``min_i Q_tot,i(s, a)`` of the online critics for each candidate action
         in ``actions`` (each ``[*B, act_dim]``, states from ``tensordict``):
-        ``[len(actions), *B]``. ``Q_tot = Q̃ + k_t·Φ`` with a potential."""
+        ``[len(actions), *B]``; with ``copies=True`` every copy's value,
+        ``[len(actions), num_qvalue_nets, *B]``. ``Q_tot = Q̃ + k_t·Φ`` with a potential."""
         plan = self.fused_plan()
         if plan is None:
             raise ValueError("action_values needs the fused TD3 update (fused=True and an "
                              "MLP actor and critic)")
         _, critic, prefix = plan
         params = self._params(self.qvalue_network_params, prefix)
-        return torch.stack([self._min_total_q(critic, params, tensordict, a, None)
-                            for a in actions])
+        values = torch.stack([self._total_q(critic, params, tensordict, a, None)
+                              for a in actions])
+        return values if copies else values.min(1)[0]
 
-    def _min_total_q(self, critic: MLPPlan, params: TensorDictBase, tensordict: TensorDictBase,
-                     action: Tensor, prefix: NestedKey | None) -> Tensor:
+    def _total_q(self, critic: MLPPlan, params: TensorDictBase, tensordict: TensorDictBase,
+                 action: Tensor, prefix: NestedKey | None) -> Tensor:
+        """``Q̃_i + k_t·Φ`` at ``(s, action)`` for every critic copy: ``[C, *B]``."""
         x, inputs = self._critic_inputs(critic, tensordict, action, prefix=prefix)
         q = critic(params, x.expand(self.num_qvalue_nets, *x.shape), copies=True)
         phi = self._potential_at(inputs, action.shape[:-1], None)
         if phi is not None:
             q = q + phi
-        return q.squeeze(-1).min(0)[0]
+        return q.squeeze(-1)
 
     # -- losses -------------------------------------------------------------------
     def value_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict]:
@@ -181,8 +185,8 @@ class FusedTD3:
             proposal = self.__dict__.get("bootstrap_proposal")
             if proposal is not None:  # IBRL: the better of π'(s')+ε and π_ref(s')
                 ref_action = proposal(next_obs).clamp(self.min_action, self.max_action)
-                next_value = torch.maximum(next_value, self._min_total_q(
-                    critic, target_q, tensordict, ref_action, "next"))
+                next_value = torch.maximum(next_value, self._total_q(
+                    critic, target_q, tensordict, ref_action, "next").min(0)[0])
         tensordict.set(("next", keys.state_action_value), next_value.unsqueeze(-1))
         x, inputs = self._critic_inputs(critic, tensordict, None)
         params = self._params(self.qvalue_network_params, prefix)

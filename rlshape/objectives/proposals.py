@@ -11,15 +11,23 @@ What. A frozen copy of the BC actor, π_ref, proposes an action beside the RL
 actor's, and the critic decides between them by the *total* value
 ``Q_tot = Q̃ + k·Φ`` (eq 3.20; ``Q_tot = Q`` without a potential):
 
-* acting and evaluation: ``a = argmax_{a ∈ {π(s), π_ref(s)}} min_i Q_tot,i(s, a)``
-  (:class:`ProposalPolicy`; the exploration noise is added afterwards);
+* acting and evaluation (:class:`ProposalPolicy`; the exploration noise is added
+  afterwards): ``rule="confident"`` (default) takes π(s) only where the critics
+  agree it is better, ``min_i Q_tot,i(s, π(s)) > max_i Q_tot,i(s, π_ref(s))``, else
+  π_ref(s); ``rule="greedy"`` (IBRL's) takes the larger ``min_i Q_tot,i``;
 * bootstrap target (eq 4.6): ``ỹ = r − k·Φ(s,a) + γ(1−term)·max_{a' ∈ {π'(s')+ε,
   π_ref(s')}} min_i Q'_tot,i(s', a')`` (:meth:`FusedTD3.set_bootstrap_proposal`).
 
-The RL actor's own loss is unchanged (eq 4.7). The choice is greedy in ``Q_tot``,
-so π_ref acts only where the critic rates its action higher than π's: once π is
-better, π acts. The demonstrator sets a floor, not a target, unlike the
-TD3+BC(λ) term of eq 5.1.
+The RL actor's own loss is unchanged (eq 4.7). Why "confident": π is trained to
+climb ``Q_tot``, so wherever the critic is still flat and noisy π(s) scores
+higher than π_ref(s) by construction, and a greedy choice hands control to a
+drifted actor before the critic can tell the two apart (measured on
+PickAndPlace: greedy picks π on 70-80 % of states while the eval success falls
+from 1.0 to 0). The twin critics' disagreement is the critic's own measure of
+how far it can be trusted: π takes over where its pessimistic value beats
+π_ref's optimistic one. Either way π acts wherever the critics rate it better,
+so the demonstrator sets a floor, not a target, unlike the TD3+BC(λ) term of
+eq 5.1.
 """
 from __future__ import annotations
 
@@ -30,11 +38,13 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 
-__all__ = ["PROPOSALS", "ReferenceProposal", "ProposalPolicy"]
+__all__ = ["PROPOSALS", "SELECTION_RULES", "ReferenceProposal", "ProposalPolicy"]
 
 #: the TD3 recipe's ``td3.proposal`` values: ``bc`` (the BC actor proposes),
 #: ``none`` (the thesis's TD3), ``auto`` (``bc`` for shaped, BC-initialised runs)
 PROPOSALS = ("auto", "bc", "none")
+#: how :class:`ProposalPolicy` chooses between π and π_ref
+SELECTION_RULES = ("confident", "greedy")
 
 
 class ReferenceProposal(torch.nn.Module):
@@ -71,7 +81,7 @@ class ReferenceProposal(torch.nn.Module):
 
 
 class ProposalPolicy(TensorDictModuleBase):
-    """``a = argmax_{a ∈ {π(s), π_ref(s)}} min_i Q_tot,i(s, a)`` (IBRL's actor).
+    """π(s) or π_ref(s), whichever the critics rate higher (module docstring).
 
     Args:
         actor: the RL actor π (a TensorDictModule writing ``action_key``).
@@ -79,6 +89,9 @@ class ProposalPolicy(TensorDictModuleBase):
         loss: a TD3 loss with :meth:`~rlshape.objectives.fused_td3.FusedTD3.action_values`
             (``FusedTD3Loss`` or ``PotentialShapingLoss(TD3Loss, ...)``), whose
             online critics score the two candidates.
+        rule: ``"confident"``: π where ``min_i Q_tot,i(s, π(s)) > max_i
+            Q_tot,i(s, π_ref(s))``; ``"greedy"``: π where ``min_i Q_tot,i(s, π(s)) >=
+            min_i Q_tot,i(s, π_ref(s))`` (IBRL, Hu et al. 2023).
 
     Keys: reads the actor's in_keys, writes its action key. :attr:`reference_share`
     is the share of calls (states) where π_ref's action won since the last
@@ -86,8 +99,11 @@ class ProposalPolicy(TensorDictModuleBase):
     """
 
     def __init__(self, actor: TensorDictModuleBase, proposal: ReferenceProposal,
-                 loss: torch.nn.Module) -> None:
+                 loss: torch.nn.Module, *, rule: str = "confident") -> None:
         super().__init__()
+        if rule not in SELECTION_RULES:
+            raise ValueError(f"rule={rule!r} must be one of {', '.join(SELECTION_RULES)}")
+        self.rule = rule
         if not hasattr(loss, "action_values"):
             raise TypeError(f"ProposalPolicy needs a TD3 loss with action_values(); "
                             f"{type(loss).__name__} has none")
@@ -110,8 +126,12 @@ class ProposalPolicy(TensorDictModuleBase):
         obs = tensordict.get(self.proposal.in_key)
         rl = self.actor(tensordict.select(*self.in_keys).clone()).get(action_key)
         ref = self.proposal(obs)
-        values = self._loss.action_values(tensordict.select(*self.in_keys), [rl, ref])
-        take_ref = values[1] > values[0]
+        values = self._loss.action_values(tensordict.select(*self.in_keys), [rl, ref],
+                                          copies=True)  # [2, copies, *B]
+        if self.rule == "greedy":
+            take_ref = values[1].min(0)[0] > values[0].min(0)[0]
+        else:
+            take_ref = values[0].min(0)[0] <= values[1].max(0)[0]
         self._chosen += int(take_ref.sum())
         self._seen += take_ref.numel()
         tensordict.set(action_key, torch.where(take_ref.unsqueeze(-1), ref, rl))

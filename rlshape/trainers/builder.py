@@ -243,7 +243,8 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
         reference = ReferenceProposal(actor) if use_proposal(cfg) else None
         if reference is not None:
             loss.set_bootstrap_proposal(reference)
-            acting = ProposalPolicy(actor, reference, loss)
+            acting = ProposalPolicy(actor, reference, loss,
+                                    rule=section.get("proposal_rule", "confident"))
         policy = make_exploration_policy(acting, action_spec, noise_std=section.exploration_noise,
                                          random_prob=section.random_action_prob, device=device)
     else:
