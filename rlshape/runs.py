@@ -286,8 +286,14 @@ def validate_config(cfg: Any, num_demo_pairs: int) -> None:
     from rlshape.objectives.proposals import PROPOSALS, SELECTION_RULES
 
     init = section.get("critic_init", "default")
-    if init not in ("default", "pessimistic"):
-        problems.append(f"{algo}.critic_init={init!r} must be 'default' or 'pessimistic'")
+    if init not in ("auto", "default", "pessimistic"):
+        problems.append(f"{algo}.critic_init={init!r} must be 'auto', 'default' or 'pessimistic'")
+    bound = section.get("return_bound", "none")
+    if bound not in ("auto", "demos", "none"):
+        problems.append(f"{algo}.return_bound={bound!r} must be 'auto', 'demos' or 'none'")
+    elif bound == "demos" and not section.get("demo_critic_fraction"):
+        problems.append(f"{algo}.return_bound=demos needs demo transitions in the critic "
+                        f"batches ({algo}.demo_critic_fraction > 0)")
     proposal = section.get("proposal", "none") if algo == "td3" else "none"
     if proposal not in PROPOSALS:
         problems.append(f"td3.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")

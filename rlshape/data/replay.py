@@ -15,6 +15,7 @@ from rlshape.data.buffers import (
     mix_batches,
 )
 from rlshape.data.nstep import TerminalAwareMultiStep
+from rlshape.data.returns import RETURN_BOUND_KEY, discounted_returns
 
 
 class ShapingReplay:
@@ -40,6 +41,11 @@ class ShapingReplay:
             transitions is off-policy-correct, so sub-optimal demos do not bias
             the critic; they teach it Q̃ at the demonstrated actions, where Φ is
             highest and the RL buffer (noisy actions) is thinnest.
+        return_floor: ``r_min / (1 − γ)`` to carry a lower bound on Q* in every
+            critic row under :data:`~rlshape.data.returns.RETURN_BOUND_KEY`: a demo
+            transition's discounted return with this worst-case tail
+            (:func:`~rlshape.data.returns.discounted_returns`), the floor itself for
+            RL transitions (no bound). ``None``: no such entry.
     """
 
     def __init__(
@@ -55,6 +61,7 @@ class ShapingReplay:
         potential: TensorDictModuleBase | None = None,
         cache_key: str = "potential",
         demo_critic_fraction: float = 0.0,
+        return_floor: float | None = None,
         device: torch.device | str = "cpu",
     ) -> None:
         if nstep < 1:
@@ -82,6 +89,7 @@ class ShapingReplay:
         )
         self.potential = potential
         self.cache_key = cache_key
+        self.return_floor = return_floor
         self.demo_transitions = None
         if demo_critic_batch > 0:
             if demos is None:
@@ -93,6 +101,9 @@ class ShapingReplay:
                 raise ValueError(f"demo_critic_fraction > 0 needs demo transitions; the demos "
                                  f"lack {missing}")
             data = demos.select(*keys).reshape(-1).to(device)
+            if return_floor is not None:  # G_t of the demos: Q* ≥ G_t
+                data.set(RETURN_BOUND_KEY, discounted_returns(
+                    demos.reshape(-1), gamma, tail_value=return_floor).to(device))
             if potential is not None:
                 data = add_potential(potential, data, cache_key)
             self.demo_transitions = make_replay_buffer(data.shape[0], demo_critic_batch,
@@ -106,6 +117,9 @@ class ShapingReplay:
         """Store collected transitions (time dimension last) in B and Bⁿ."""
         if self.potential is not None:
             data = add_potential(self.potential, data, self.cache_key)
+        if self.return_floor is not None:  # RL rows: the trivial bound
+            data = data.set(RETURN_BOUND_KEY, torch.full(
+                (*data.shape, 1), float(self.return_floor), device=data.device))
         self.buffer.extend(data.reshape(-1))
         if self.nstep_buffer is not None:
             self.nstep_buffer.extend(data)

@@ -118,6 +118,18 @@ class FusedTD3:
         critic, _ = self._critic_module()
         return list(critic.in_keys)
 
+    # -- a lower bound on the target (rlshape.data.returns) --------------------------
+    def set_return_bound(self, key: NestedKey | None) -> None:
+        """Raise the critic target to the lower bound on Q_tot that batches carry
+        under ``key`` (e.g. a demo transition's discounted return,
+        :func:`rlshape.data.discounted_returns`): ``y ← max(y, bound)``. A true
+        lower bound on Q* leaves the fixed point unchanged. ``None``: TD3's
+        target. Rows without the entry are left as they are."""
+        if key is not None and self.fused_plan() is None:
+            raise ValueError("a return bound needs the fused TD3 update (fused=True and an "
+                             "MLP actor and critic); this loss runs TorchRL's own code")
+        object.__setattr__(self, "return_bound_key", key)
+
     # -- action proposals (rlshape.objectives.proposals) ------------------------------
     def set_bootstrap_proposal(self, proposal: Callable[[Tensor], Tensor] | None) -> None:
         """Let ``proposal(s') -> a'`` (e.g. a frozen BC actor,
@@ -143,8 +155,10 @@ class FusedTD3:
                              "MLP actor and critic)")
         _, critic, prefix = plan
         params = self._params(self.qvalue_network_params, prefix)
-        values = torch.stack([self._total_q(critic, params, tensordict, a, None)
-                              for a in actions])
+        n = len(actions)  # all candidates in one batched call: [n, *B]
+        action = torch.stack(actions)
+        states = tensordict.expand(n, *tensordict.batch_size)
+        values = self._total_q(critic, params, states, action, None).transpose(0, 1)
         return values if copies else values.min(1)[0]
 
     def _total_q(self, critic: MLPPlan, params: TensorDictBase, tensordict: TensorDictBase,
@@ -161,8 +175,10 @@ class FusedTD3:
     def value_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict]:
         plan = self.fused_plan()
         if plan is None or self._maybe_get_priority_weight(tensordict) is not None:
-            if self.__dict__.get("bootstrap_proposal") is not None:
-                raise ValueError("a bootstrap proposal needs the fused TD3 update; this batch "
+            if (self.__dict__.get("bootstrap_proposal") is not None
+                    or self.__dict__.get("return_bound_key") is not None):
+                raise ValueError("a bootstrap proposal or return bound needs the fused TD3 "
+                                 "update; this batch "
                                  "carries priority weights, which only TorchRL's code handles")
             return TD3Loss.value_loss(self, tensordict)
         actor, critic, prefix = plan
@@ -196,6 +212,9 @@ class FusedTD3:
             current = current + phi
         current = current.squeeze(-1)
         target = self.value_estimator.value_estimate(tensordict).squeeze(-1)
+        bound_key = self.__dict__.get("return_bound_key")
+        if bound_key is not None and (bound := tensordict.get(bound_key, None)) is not None:
+            target = torch.maximum(target, bound.reshape(target.shape).to(target))
         loss = distance_loss(current, target.expand_as(current),
                              loss_function=self.loss_function).sum(0)
         metadata = {"td_error": (current - target).pow(2), "next_state_value": next_value.detach(),

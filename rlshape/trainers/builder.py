@@ -29,7 +29,7 @@ from torchrl.collectors import Collector
 from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss
 from torchrl.trainers import Trainer
 
-from rlshape.data import ShapingReplay
+from rlshape.data import RETURN_BOUND_KEY, ShapingReplay
 from rlshape.evaluation import evaluate
 from rlshape.models import (make_critic, make_exploration_policy, make_sac_actor, make_td3_actor,
                             observation_stats, pessimistic_value)
@@ -134,17 +134,40 @@ def _trainer(cfg: Any, collector: Collector, loss: Any, stepper: Any) -> Trainer
                        auto_log_optim_steps=False)
 
 
+def _shaped_from_bc(cfg: Any) -> bool:
+    """A TD3 run with a potential, BC pre-training and no TD3+BC(λ) term: the runs
+    on which the ``auto`` options below are on."""
+    return ("td3" in cfg and cfg.potential.kind not in (None, "none") and cfg.bc.epochs > 0
+            and cfg.td3.get("bc_lambda") is None and not cfg.bc.get("only", False))
+
+
 def use_proposal(cfg: Any) -> bool:
     """Whether a TD3 recipe config uses the BC actor as an action proposal
-    (:mod:`rlshape.objectives.proposals`): ``td3.proposal=bc``, or ``auto`` with a
-    potential, BC pre-training and no TD3+BC(λ) term."""
+    (:mod:`rlshape.objectives.proposals`): ``td3.proposal=bc``, or ``auto`` on a
+    shaped, BC-initialised run."""
     if "td3" not in cfg:
         return False
     choice = cfg.td3.get("proposal", "none")
-    if choice == "auto":
-        return (cfg.potential.kind not in (None, "none") and cfg.bc.epochs > 0
-                and cfg.td3.get("bc_lambda") is None and not cfg.bc.get("only", False))
-    return choice == "bc"
+    return _shaped_from_bc(cfg) if choice == "auto" else choice == "bc"
+
+
+def use_return_bound(cfg: Any) -> bool:
+    """Whether the TD3 critic target is raised to the demos' discounted returns
+    (:mod:`rlshape.data.returns`): ``td3.return_bound=demos``, or ``auto`` on a
+    shaped, BC-initialised run; needs demo transitions in the critic batches."""
+    if "td3" not in cfg or not cfg.td3.get("demo_critic_fraction"):
+        return False
+    choice = cfg.td3.get("return_bound", "none")
+    return _shaped_from_bc(cfg) if choice == "auto" else choice == "demos"
+
+
+def critic_start(cfg: Any, section: Any) -> float | None:
+    """The critic's initial output (``td3.critic_init``): the pessimistic
+    ``−1/(1−γ)`` for ``pessimistic`` (or ``auto`` on a shaped, BC-initialised
+    run), else ``None`` (PyTorch's init)."""
+    choice = section.get("critic_init", "default")
+    on = _shaped_from_bc(cfg) if choice == "auto" else choice == "pessimistic"
+    return pessimistic_value(section.gamma) if on else None
 
 
 def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None = None
@@ -200,11 +223,9 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
                                obs_stats=stats)
         bc_kwargs = dict(criterion="nll", action_low=action_spec.space.low,
                          action_high=action_spec.space.high)
-    init = section.get("critic_init", "default")  # pessimistic: Q̃ starts at −1/(1−γ)
     critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
                          layer_norm=bool(section.get("critic_layer_norm", False)),
-                         obs_stats=stats, initial_value=pessimistic_value(section.gamma)
-                         if init == "pessimistic" else None)
+                         obs_stats=stats, initial_value=critic_start(cfg, section))
 
     # 4. Loss on the shaped MDP, or the stock loss without a potential
     if algo == "td3":
@@ -238,7 +259,10 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
             demos=demos if actor_demos or critic_demos else None,
             demo_batch_size=section.demo_batch_size if actor_demos else 0, potential=potential,
             demo_critic_fraction=section.demo_critic_fraction if critic_demos else 0.0,
+            return_floor=pessimistic_value(section.gamma) if use_return_bound(cfg) else None,
             device=device)
+        if use_return_bound(cfg):  # y ← max(y, G_t of the demos), a lower bound on Q*
+            loss.set_return_bound(RETURN_BOUND_KEY)
         # IBRL-style proposals: a frozen copy of the BC actor competes with π (proposals.py)
         reference = ReferenceProposal(actor) if use_proposal(cfg) else None
         if reference is not None:
@@ -341,4 +365,5 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
     return run
 
 
-__all__ = ["ShapingRun", "make_shaping_trainer", "use_proposal"]
+__all__ = ["ShapingRun", "critic_start", "make_shaping_trainer", "use_proposal",
+           "use_return_bound"]
