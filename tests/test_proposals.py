@@ -18,7 +18,7 @@ from torchrl.objectives import TD3Loss
 
 from rlshape.objectives import FusedTD3Loss, PotentialShapingLoss, ProposalPolicy, ReferenceProposal
 from rlshape.runs import validate_config
-from rlshape.trainers.builder import use_proposal
+from rlshape.trainers.builder import critic_start, use_proposal, use_return_bound
 from rlshape.trainers.hooks import ReferenceProposalHook
 
 from helpers import linear_potential
@@ -166,13 +166,15 @@ def test_reference_hook_copies_once_and_checkpoints_the_reference():
     torch.testing.assert_close(fresh.reference(obs), bc_action)
 
 
-def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False):
+def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False,
+         init="auto", bound="auto", fraction=0.25):
     return OmegaConf.create({
         "env": {"name": "reach2d", "horizon": 20},
         "potential": {"kind": kind},
         "bc": {"epochs": bc_epochs, "only": only},
-        "td3": {"proposal": proposal, "bc_lambda": bc_lambda, "nstep": 1,
-                "demo_batch_size": 8},
+        "td3": {"proposal": proposal, "bc_lambda": bc_lambda, "nstep": 1, "gamma": 0.95,
+                "demo_batch_size": 8, "critic_init": init, "return_bound": bound,
+                "demo_critic_fraction": fraction},
     })
 
 
@@ -238,3 +240,19 @@ def test_confident_rule_hands_over_only_where_both_critics_agree():
     assert same.reference_share == 1.0
     with pytest.raises(ValueError, match="rule='best' must be one of confident, greedy"):
         ProposalPolicy(actor, ref, loss, rule="best")
+
+
+def test_recipe_critic_init_and_return_bound_choice():
+    assert critic_start(_cfg(), _cfg().td3) == pytest.approx(-20.0)  # shaped + BC-init
+    for cfg in (_cfg(kind="none"), _cfg(bc_epochs=0), _cfg(init="default")):
+        assert critic_start(cfg, cfg.td3) is None  # the baselines keep PyTorch's init
+    cfg = _cfg(kind="none", init="pessimistic")
+    assert critic_start(cfg, cfg.td3) == pytest.approx(-20.0)
+    assert use_return_bound(_cfg())
+    assert not use_return_bound(_cfg(kind="none")) and not use_return_bound(_cfg(bound="none"))
+    assert not use_return_bound(_cfg(fraction=0.0))  # no demo rows in the critic batches
+    assert use_return_bound(_cfg(kind="none", bound="demos"))
+    with pytest.raises(ValueError, match="return_bound=demos needs demo transitions"):
+        validate_config(_cfg(bound="demos", fraction=0.0), 100)
+    with pytest.raises(ValueError, match="return_bound='mc' must be"):
+        validate_config(_cfg(bound="mc"), 100)

@@ -263,6 +263,7 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
             device=device)
         if use_return_bound(cfg):  # y ← max(y, G_t of the demos), a lower bound on Q*
             loss.set_return_bound(RETURN_BOUND_KEY)
+            loss.set_calibration(float(section.get("calibration", 0.0) or 0.0))
         # IBRL-style proposals: a frozen copy of the BC actor competes with π (proposals.py)
         reference = ReferenceProposal(actor) if use_proposal(cfg) else None
         if reference is not None:
