@@ -64,6 +64,7 @@ td3:
   critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD); not in the thesis
   obs_norm: true          # actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5), as the original code; false = the thesis's text (raw states)
   actor_lr: 1e-3
+  actor_eps: 1e-8        # Adam's ε for the actor (PyTorch's default); a larger ε makes its steps shrink with the gradient instead of keeping lr-sized steps on a flat, noisy critic
   critic_lr: 1e-3
   tau: 0.05
   target_update: epoch   # epoch: one soft update per collected batch (Algorithm 2 l.20-22); step: after every actor update

@@ -243,7 +243,7 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
     loss.make_value_estimator(gamma=section.gamma)
     target_updater = SoftUpdate(loss, tau=section.tau)
     optim_actor = make_adam(loss.actor_network_params.values(True, True),
-                            lr=section.actor_lr)
+                            lr=section.actor_lr, eps=float(section.get("actor_eps", 1e-8)))
     optim_critic = make_adam(loss.qvalue_network_params.values(True, True),
                              lr=section.critic_lr)
 

@@ -1,0 +1,115 @@
+"""Summarise short recipe runs (probes) into one markdown table and a plot.
+
+    python benchmarks/probe_table.py RUN_DIR [RUN_DIR ...] --out benchmarks/results/<name>
+
+For each run folder (a ``recipes/td3_shaping.py`` output with ``metrics.csv`` and
+``.hydra/``) it copies ``metrics.csv`` and the resolved config to
+``<out>/<run>.csv`` / ``<out>/<run>.config.yaml``, and writes ``<out>/probes.md``:
+the task, the options that the probes vary (read from the resolved config, so a
+row says what actually ran), the eval success at every evaluation, the last
+return, the drift ‖π(s_d) − a_d‖ at the last evaluation and the share of states
+where the reference proposal acted. ``<out>/probes.png`` shows the success curves.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import shutil
+from pathlib import Path
+
+import yaml
+
+#: config entries that tell the probes apart (dotted paths; missing = not in that commit)
+OPTIONS = ["potential.kind", "bc.epochs", "td3.proposal", "td3.proposal_rule",
+           "td3.critic_init", "td3.return_bound", "td3.calibration", "td3.target_update",
+           "td3.actor_lr", "potential.observation_smoothing", "td3.bc_lambda"]
+
+
+def _get(cfg: dict, dotted: str):
+    node = cfg
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return "–"
+        node = node[part]
+    return node
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def summarise(run: Path, out: Path) -> dict:
+    cfg = yaml.safe_load((run / ".hydra" / "config.yaml").read_text())
+    shutil.copy(run / "metrics.csv", out / f"{run.name}.csv")
+    shutil.copy(run / ".hydra" / "config.yaml", out / f"{run.name}.config.yaml")
+    rows = _rows(run / "metrics.csv")
+    last = rows[-1]
+    return {
+        "run": run.name, "task": cfg["env"]["name"], "seed": cfg["seed"],
+        **{k: _get(cfg, k) for k in OPTIONS},
+        "success": " ".join(f"{float(r['eval_success']):.1f}" for r in rows),
+        "steps": [int(float(r["step"])) for r in rows],
+        "curve": [float(r["eval_success"]) for r in rows],
+        "last_step": int(float(last["step"])), "last_return": float(last["eval_return"]),
+        "drift": last.get("diag/demo/drift") or "–",
+        "reference_share": last.get("proposal/reference_share") or "–",
+    }
+
+
+def write_table(entries: list[dict], out: Path) -> Path:
+    heads = ["run", "task", "seed", *[k.split(".")[-1] for k in OPTIONS],
+             "eval success every 2k steps", "last step", "last return", "drift", "π_ref share"]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    for e in entries:
+        cells = [e["run"], e["task"], e["seed"], *[e[k] for k in OPTIONS], e["success"],
+                 e["last_step"], f"{e['last_return']:.1f}", e["drift"], e["reference_share"]]
+        lines.append("| " + " | ".join(str(c) for c in cells) + " |")
+    path = out / "probes.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def plot(entries: list[dict], out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = sorted({e["task"] for e in entries})
+    fig, axes = plt.subplots(1, len(tasks), figsize=(6 * len(tasks), 4), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for e in entries:
+            if e["task"] == task:
+                ax.plot(e["steps"], e["curve"], marker=".", label=e["run"])
+        ax.set_title(task)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("eval success")
+        ax.set_ylim(-0.05, 1.05)
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    path = out / "probes.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", type=Path, help="recipe run folders")
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    missing = [r for r in args.runs if not (r / "metrics.csv").exists()
+               or not (r / ".hydra" / "config.yaml").exists()]
+    if missing:
+        raise SystemExit(f"not recipe run folders (no metrics.csv or .hydra/config.yaml): "
+                         f"{', '.join(map(str, missing))}")
+    entries = [summarise(r, args.out) for r in args.runs]
+    print(write_table(entries, args.out).read_text())
+    print(plot(entries, args.out))
+
+
+if __name__ == "__main__":
+    main()
