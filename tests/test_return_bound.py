@@ -111,39 +111,3 @@ def test_shaping_replay_carries_the_bound_in_every_critic_row():
     plain.extend(rl)
     assert RETURN_BOUND_KEY not in plain.sample_critic().keys()
 
-
-def test_calibration_term_by_its_definition():
-    from rlshape.data import DEMO_KEY
-
-    actor, critic = make_nets("td3")
-    loss = FusedTD3Loss(actor_network=actor, qvalue_network=critic, action_spec=SPEC,
-                        loss_function="l2", num_qvalue_nets=2)
-    loss.make_value_estimator(gamma=0.9)
-    data = make_data((12,))
-    flags = torch.zeros(12, 1, dtype=torch.bool)
-    flags[:5] = True  # five demo rows
-    bound = torch.full((12, 1), -10.0)
-    bound[:5, 0] = torch.tensor([-1.0, -2.0, -30.0, -0.5, -40.0])
-    data.update({DEMO_KEY: flags, RETURN_BOUND_KEY: bound})
-    loss.set_return_bound(RETURN_BOUND_KEY)
-    torch.manual_seed(0)
-    base, _ = loss.value_loss(data.clone())
-    loss.set_calibration(0.5)
-    torch.manual_seed(0)
-    total, meta = loss.value_loss(data.clone())
-    gap = 0.0
-    demo = data[:5]
-    with torch.no_grad():
-        pi = actor(demo.select("observation").clone())["action"]
-    for i in range(2):
-        with loss.qvalue_network_params[i].to_module(critic):
-            q_pi = critic(demo.clone().set("action", pi))["state_action_value"].squeeze(-1)
-            q_d = critic(demo.clone())["state_action_value"].squeeze(-1)
-        gap = gap + (torch.maximum(q_pi, bound[:5, 0]) - q_d).mean()
-    torch.testing.assert_close(meta["calibration_gap"], gap.detach())
-    torch.testing.assert_close(total, base + 0.5 * gap)
-    with pytest.raises(ValueError, match="must be >= 0"):
-        loss.set_calibration(-1.0)
-    loss.set_calibration(0.0)
-    torch.manual_seed(0)
-    torch.testing.assert_close(loss.value_loss(data.clone())[0], base)

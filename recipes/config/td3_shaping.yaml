@@ -60,11 +60,9 @@ td3:
   hidden: [256, 256, 256]
   critic_init: auto      # pessimistic: the critic's output starts at −1/(1−γ), the value of never succeeding, so unseen actions do not look better than demonstrated ones (not in the thesis); default: PyTorch's init; auto: pessimistic for shaped methods with BC-init
   return_bound: auto     # demos: the critic target is raised to the demo transition's discounted return, a lower bound on Q* (He et al. 2017; not in the thesis), needs demo_critic_fraction > 0; none: TD3's target; auto: demos for shaped methods with BC-init
-  calibration: 0.0       # with return_bound: weight of a Cal-QL-style term pushing Q_tot(s_d, π(s_d)) down to max(., the demo's return) and Q_tot(s_d, a_d) up (not in the thesis); 0 = off
   critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD); not in the thesis
   obs_norm: true          # actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5), as the original code; false = the thesis's text (raw states)
   actor_lr: 1e-3
-  actor_eps: 1e-8        # Adam's ε for the actor (PyTorch's default); a larger ε makes its steps shrink with the gradient instead of keeping lr-sized steps on a flat, noisy critic
   critic_lr: 1e-3
   tau: 0.05
   target_update: epoch   # epoch: one soft update per collected batch (Algorithm 2 l.20-22); step: after every actor update

@@ -16,7 +16,7 @@ from rlshape.data.datasets import (
 )
 from rlshape.data.nstep import TerminalAwareMultiStep, one_step
 from rlshape.data.replay import ShapingReplay
-from rlshape.data.returns import DEMO_KEY, RETURN_BOUND_KEY, discounted_returns
+from rlshape.data.returns import RETURN_BOUND_KEY, discounted_returns
 
 __all__ = [
     "save_demos",
@@ -27,7 +27,6 @@ __all__ = [
     "TerminalAwareMultiStep",
     "ShapingReplay",
     "RETURN_BOUND_KEY",
-    "DEMO_KEY",
     "discounted_returns",
     "one_step",
     "make_replay_buffer",

@@ -15,7 +15,7 @@ from rlshape.data.buffers import (
     mix_batches,
 )
 from rlshape.data.nstep import TerminalAwareMultiStep
-from rlshape.data.returns import DEMO_KEY, RETURN_BOUND_KEY, discounted_returns
+from rlshape.data.returns import RETURN_BOUND_KEY, discounted_returns
 
 
 class ShapingReplay:
@@ -104,7 +104,6 @@ class ShapingReplay:
             if return_floor is not None:  # G_t of the demos: Q* ≥ G_t
                 data.set(RETURN_BOUND_KEY, discounted_returns(
                     demos.reshape(-1), gamma, tail_value=return_floor).to(device))
-                data.set(DEMO_KEY, torch.ones(data.shape[0], 1, dtype=torch.bool, device=device))
             if potential is not None:
                 data = add_potential(potential, data, cache_key)
             self.demo_transitions = make_replay_buffer(data.shape[0], demo_critic_batch,
@@ -121,8 +120,6 @@ class ShapingReplay:
         if self.return_floor is not None:  # RL rows: the trivial bound
             data = data.set(RETURN_BOUND_KEY, torch.full(
                 (*data.shape, 1), float(self.return_floor), device=data.device))
-            data = data.set(DEMO_KEY, torch.zeros(*data.shape, 1, dtype=torch.bool,
-                                                  device=data.device))
         self.buffer.extend(data.reshape(-1))
         if self.nstep_buffer is not None:
             self.nstep_buffer.extend(data)

@@ -22,10 +22,7 @@ from tensordict import TensorDictBase
 
 #: the key under which transitions carry their lower bound on Q_tot
 RETURN_BOUND_KEY = "return_lower_bound"
-#: the key that flags demo transitions in a mixed critic batch
-DEMO_KEY = "is_demo"
-
-__all__ = ["DEMO_KEY", "RETURN_BOUND_KEY", "discounted_returns"]
+__all__ = ["RETURN_BOUND_KEY", "discounted_returns"]
 
 
 def discounted_returns(transitions: TensorDictBase, gamma: float, *,

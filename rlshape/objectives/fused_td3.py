@@ -219,39 +219,7 @@ class FusedTD3:
                              loss_function=self.loss_function).sum(0)
         metadata = {"td_error": (current - target).pow(2), "next_state_value": next_value.detach(),
                     "pred_value": current.detach(), "target_value": target.detach()}
-        loss = self._reduce_loss(loss, tensordict=tensordict, weights=None)
-        weight = self.__dict__.get("calibration_weight", 0.0)
-        if weight and bound_key is not None:
-            gap = self._calibration_gap(actor, critic, params, tensordict, current, bound_key)
-            if gap is not None:
-                metadata["calibration_gap"] = gap.detach()
-                loss = loss + weight * gap
-        return loss, metadata
-
-    def set_calibration(self, weight: float, demo_key: NestedKey = "is_demo") -> None:
-        """Penalise the critic where it rates the actor's action above the
-        demonstrated one at demo states, down to the demo's return (a Cal-QL-style
-        term, Nakamoto et al. 2023, with π(s) as the sampled action):
-        ``weight · Σ_i mean_d [max(Q_tot,i(s_d, π(s_d)), G_d) − Q_tot,i(s_d, a_d)]``
-        over the rows flagged by ``demo_key``, with ``G_d`` the return bound of
-        :meth:`set_return_bound` (which it needs). ``0`` turns it off."""
-        if weight < 0:
-            raise ValueError(f"calibration weight={weight} must be >= 0")
-        object.__setattr__(self, "calibration_weight", float(weight))
-        object.__setattr__(self, "calibration_demo_key", demo_key)
-
-    def _calibration_gap(self, actor, critic, params, tensordict, current, bound_key):
-        flags = tensordict.get(self.__dict__.get("calibration_demo_key", "is_demo"), None)
-        if flags is None or not bool(flags.any()):
-            return None
-        rows = flags.reshape(-1).bool()
-        demo = tensordict[rows]
-        with torch.no_grad():
-            action = actor(self.actor_network_params, demo.get(actor.in_key)).clamp(
-                self.min_action, self.max_action)
-        q_pi = self._total_q(critic, params, demo, action, None)  # [C, n], with grad
-        floor = tensordict.get(bound_key).reshape(-1)[rows].to(q_pi)
-        return (torch.maximum(q_pi, floor) - current[:, rows]).mean(-1).sum(0)
+        return self._reduce_loss(loss, tensordict=tensordict, weights=None), metadata
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict]:
         plan = self.fused_plan()

@@ -243,7 +243,7 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
     loss.make_value_estimator(gamma=section.gamma)
     target_updater = SoftUpdate(loss, tau=section.tau)
     optim_actor = make_adam(loss.actor_network_params.values(True, True),
-                            lr=section.actor_lr, eps=float(section.get("actor_eps", 1e-8)))
+                            lr=section.actor_lr)
     optim_critic = make_adam(loss.qvalue_network_params.values(True, True),
                              lr=section.critic_lr)
 
@@ -263,7 +263,6 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
             device=device)
         if use_return_bound(cfg):  # y ← max(y, G_t of the demos), a lower bound on Q*
             loss.set_return_bound(RETURN_BOUND_KEY)
-            loss.set_calibration(float(section.get("calibration", 0.0) or 0.0))
         # IBRL-style proposals: a frozen copy of the BC actor competes with π (proposals.py)
         reference = ReferenceProposal(actor) if use_proposal(cfg) else None
         if reference is not None:
