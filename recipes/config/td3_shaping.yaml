@@ -59,7 +59,7 @@ td3:
   demo_critic_fraction: 0.25 # share of each critic batch from demo transitions (real rewards; DDPGfD/RLPD); 0 = thesis (Algorithm 2)
   hidden: [256, 256, 256]
   critic_init: auto      # pessimistic: the critic's output starts at −1/(1−γ), the value of never succeeding, so unseen actions do not look better than demonstrated ones (not in the thesis); default: PyTorch's init; auto: pessimistic for shaped methods with BC-init
-  return_bound: auto     # demos: the critic target is raised to the demo transition's discounted return, a lower bound on Q* (He et al. 2017; not in the thesis), needs demo_critic_fraction > 0; none: TD3's target; auto: demos for shaped methods with BC-init
+  return_bound: none     # demos: the critic target is raised to the demo transition's discounted return, a lower bound on Q* (He et al. 2017; not in the thesis), needs demo_critic_fraction > 0; none: TD3's target; auto: demos for shaped methods with BC-init
   critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD); not in the thesis
   obs_norm: true          # actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5), as the original code; false = the thesis's text (raw states)
   actor_lr: 1e-3
