@@ -179,7 +179,7 @@ def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False,
 
 
 def test_recipe_proposal_choice():
-    assert use_proposal(_cfg())  # the default: shaped + BC-init
+    assert use_proposal(_cfg())  # auto: on for shaped + BC-init
     assert not use_proposal(_cfg(kind="none"))  # TD3+BC-init stays the thesis baseline
     assert not use_proposal(_cfg(bc_epochs=0))
     assert not use_proposal(_cfg(kind="none", bc_lambda=1e-4))
@@ -256,3 +256,40 @@ def test_recipe_critic_init_and_return_bound_choice():
         validate_config(_cfg(bound="demos", fraction=0.0), 100)
     with pytest.raises(ValueError, match="return_bound='mc' must be"):
         validate_config(_cfg(bound="mc"), 100)
+
+
+def test_shipped_recipe_config_keeps_the_thesis_td3_unless_asked():
+    from test_trainers import compose
+
+    cfg = compose()
+    assert not use_proposal(cfg) and critic_start(cfg, cfg.td3) is None
+    assert not use_return_bound(cfg)
+    on = compose("td3.proposal=auto", "td3.critic_init=auto", "td3.return_bound=auto")
+    assert use_proposal(on) and use_return_bound(on)
+    assert critic_start(on, on.td3) == pytest.approx(-1.0 / (1.0 - on.td3.gamma))
+    baseline = compose("method=td3_bc_1e-4", "td3.proposal=auto", "td3.critic_init=auto")
+    assert not use_proposal(baseline) and critic_start(baseline, baseline.td3) is None
+
+
+def test_recipe_with_the_options_trains_checkpoints_and_resumes_its_reference(tmp_path):
+    from test_trainers import build, metrics
+
+    opts = ("td3.proposal=auto", "td3.critic_init=auto", "td3.return_bound=auto",
+            "checkpoint.every=400")
+    run = build(tmp_path, *opts)
+    assert isinstance(run.policy, ProposalPolicy)
+    assert run.loss.__dict__["bootstrap_proposal"] is run.policy.proposal
+    run.train()
+    rows = metrics(tmp_path)
+    shares = [float(r["proposal/reference_share"]) for r in rows[1:]]
+    assert shares and all(0.0 <= v <= 1.0 for v in shares)
+    reference = {k: v.clone() for k, v in run.policy.proposal.state_dict().items()}
+    actor = run.actor.state_dict()
+    assert any(not torch.equal(reference[f"reference.{k}"], v) for k, v in actor.items()
+               if f"reference.{k}" in reference)  # the RL actor moved on, the copy did not
+    (tmp_path / "summary.json").unlink()
+    resumed = build(tmp_path, *opts, "resume=true")
+    assert resumed.resumed_from.name == "step_000000400"
+    for k, v in resumed.policy.proposal.state_dict().items():
+        torch.testing.assert_close(v, reference[k])  # restored, not re-copied or re-drawn
+    assert resumed.train()["env_steps"] == 600

@@ -87,6 +87,8 @@ class ShapingRun:
     bc: BCPretrainHook | None
     title: str
     resumed_from: Path | None = None
+    #: the policy that acts and is evaluated: the actor, or a ProposalPolicy over it
+    policy: Any = None
     save_actor: bool = True
 
     @property
@@ -350,7 +352,7 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
     # 7. Resume from the latest checkpoint, or start clean
     name = "TD3" if algo == "td3" else "SAC"
     run = ShapingRun(cfg, run_dir, trainer, recorder, actor, loss, replay, evaluation,
-                     checkpointing, bc, save_actor=algo == "td3",
+                     checkpointing, bc, save_actor=algo == "td3", policy=acting,
                      title=f"{name}+shaping ({cfg.potential.kind}) on {cfg.env.name}, "
                            f"seed {cfg.seed}")
     if cfg.get("resume", False) and (path := latest_checkpoint(run_dir / "checkpoints")):
