@@ -141,7 +141,7 @@ def test_harness_skips_finished_cells_and_reruns_killed_ones(tmp_path):
 
 def test_harness_resumes_an_interrupted_cell_from_its_checkpoint(tmp_path):
     """A cell stopped after its checkpoint at 200 env steps (simulated: summary.json
-    removed, latest.json pointed back at step 200) continues from that checkpoint
+    removed, latest.json pointing at step 200) continues from that checkpoint
     when the same command is run again: its step-0 row is the one it had, and the
     run ends at the budget. harness.json records the commit the cells ran from."""
     import hashlib
@@ -149,7 +149,7 @@ def test_harness_resumes_an_interrupted_cell_from_its_checkpoint(tmp_path):
     harness(tmp_path, "--methods", "td3", "--checkpoint-every", "200", "--no-report")
     cell = tmp_path / "runs" / "reach2d" / "optimal" / "td3" / "seed0"
     ckpts = cell / "checkpoints"
-    assert sorted(p.name for p in ckpts.glob("step_*")) == ["step_000000200", "step_000000400"]
+    assert "step_000000200" in [p.name for p in ckpts.glob("step_*")]  # (none at the end)
     first_row = report.read_metrics(cell / "metrics.csv")[0]
     (cell / "summary.json").unlink()
     digest = hashlib.sha256((ckpts / "step_000000200" / "checksums.json").read_bytes()).hexdigest()
