@@ -162,13 +162,21 @@ def recipe_entry(recipe: str, hydra_args: list[str]) -> None:
     runpy.run_path(recipe, run_name="__main__")
 
 
+def cell_environment() -> dict[str, str]:
+    """The cells' environment: one thread each, and this checkout first on
+    ``PYTHONPATH``, so the cells import its ``rlshape`` whatever an editable install
+    points at (a matrix run from a ``git worktree`` runs that worktree's library)."""
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+            "RL_WARNINGS": "False", "PYTHONUNBUFFERED": "1", "PYTHONPATH": path}
+
+
 def run_multirun(cmd: list[str], out: Path, cells: list[Cell], log_path: Path,
                  poll_s: float = 1.0) -> int:
     """Run the multirun subprocess (output to ``log_path``) with a progress bar over
     the cells' ``summary.json``; returns its exit code. Ctrl-C stops it (and its
     workers); the same command resumes."""
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-           "RL_WARNINGS": "False", "PYTHONUNBUFFERED": "1"}
+    env = cell_environment()
     done = lambda: sum(is_done(out, c) for c in cells)  # noqa: E731
     bar = tqdm(total=len(cells), initial=done(), unit="cell", desc="cells", dynamic_ncols=True)
     interactive = sys.stderr.isatty()

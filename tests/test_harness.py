@@ -182,6 +182,10 @@ def test_harness_launcher_choice_and_sweeping_overrides(monkeypatch):
     assert "hydra.launcher.n_jobs=4" not in args and "method=td3,bc" in args
     assert "hydra.sweep.dir=benchmarks/results/x/runs" in args and "seed=0,1" in args
     assert not any(a.startswith(("resume=", "checkpoint.every=")) for a in args)
+    monkeypatch.setenv("PYTHONPATH", "/elsewhere")
+    env = se.cell_environment()
+    assert env["PYTHONPATH"].split(os.pathsep) == [str(se.ROOT), "/elsewhere"]
+    assert env["OMP_NUM_THREADS"] == "1"
     assert se.resume_overrides(5000) == ["checkpoint.every=5000", "resume=true"]
     with pytest.raises(SystemExit, match="--checkpoint-every=-1 must be >= 0"):
         se.main(["--checkpoint-every", "-1", "--dry-run"])
