@@ -44,11 +44,14 @@ METHOD_LABELS = {
     "td3_bc_qfilter": "TD3+BC+Q-filter",
     "shaping_nf": "TD3+Shaping(NF)",
     "shaping_gan": "TD3+Shaping(GAN)",
+    "shaping_nf_ref": "TD3+Shaping(NF)+BC reference",
+    "shaping_gan_ref": "TD3+Shaping(GAN)+BC reference",
 }
 METHOD_COLORS = {"td3": "tab:blue", "bc": "tab:orange", "td3_bc_init": "tab:cyan",
                  "td3_bc_1e-1": "tab:purple", "td3_bc_1e-3": "tab:pink",
                  "td3_bc_1e-4": "tab:brown", "td3_bc_qfilter": "tab:gray",
-                 "shaping_nf": "tab:green", "shaping_gan": "tab:red"}
+                 "shaping_nf": "tab:green", "shaping_gan": "tab:red",
+                 "shaping_nf_ref": "tab:olive", "shaping_gan_ref": "darkred"}
 SUCCESS_THRESHOLD = 0.9
 _SEED_DIR = re.compile(r"^seed(\d+)$")
 

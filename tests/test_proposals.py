@@ -293,3 +293,16 @@ def test_recipe_with_the_options_trains_checkpoints_and_resumes_its_reference(tm
     for k, v in resumed.policy.proposal.state_dict().items():
         torch.testing.assert_close(v, reference[k])  # restored, not re-copied or re-drawn
     assert resumed.train()["env_steps"] == 600
+
+
+@pytest.mark.parametrize("kind", ["nf", "gan"])
+def test_reference_presets_bundle_the_measured_options(kind):
+    from test_trainers import compose
+
+    cfg = compose(f"method=shaping_{kind}_ref")
+    assert cfg.method_name == f"shaping_{kind}_ref" and cfg.potential.kind == kind
+    assert use_proposal(cfg) and cfg.td3.proposal_rule == "confident"
+    assert critic_start(cfg, cfg.td3) == pytest.approx(-1.0 / (1.0 - cfg.td3.gamma))
+    assert cfg.td3.actor_lr == pytest.approx(1e-4) and cfg.td3.target_update == "step"
+    assert not use_return_bound(cfg)
+    validate_config(cfg, 1000)
