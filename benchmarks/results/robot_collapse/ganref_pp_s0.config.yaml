@@ -1,0 +1,89 @@
+env:
+  name: fetch-pick-place
+  kwargs: {}
+  horizon: 40
+  gamma: 0.95
+  optimal_return: null
+  total_frames: 24000
+  init_random_frames: 0
+  frames_per_batch: 400
+  updates_per_batch: 40
+  nstep: 1
+  eval_every: 2000
+  eval_episodes: 10
+  demo_episodes: 50
+method_name: shaping_gan_ref
+seed: 0
+device: auto
+progress: false
+skip_done: false
+diagnostics: true
+resume: false
+deterministic: false
+checkpoint:
+  every: null
+  keep: 2
+  on_signal: true
+demos:
+  episodes: ${env.demo_episodes}
+  quality: suboptimal
+  noise: 0.0
+potential:
+  kind: gan
+  ensemble: 2
+  scale: auto
+  auto_scale_rule: gradient
+  auto_scale_gradient: 1.0
+  auto_scale_target: 0.2
+  grad_penalty: null
+  epochs: null
+  val_fraction: null
+  action_smoothing: null
+  observation_smoothing: null
+  negatives: null
+  floor_margin: null
+  action_std_floor: null
+  offset_margin: null
+  compute_dtype: null
+  decay_start: null
+  decay_window: null
+bc:
+  epochs: 2000
+  batch_size: 128
+  lr: 0.001
+  val_fraction: 0.1
+  patience: 50
+  only: false
+td3:
+  gamma: ${env.gamma}
+  batch_size: 256
+  demo_batch_size: 128
+  demo_critic_fraction: 0.25
+  hidden:
+  - 256
+  - 256
+  - 256
+  critic_init: pessimistic
+  return_bound: none
+  critic_layer_norm: false
+  obs_norm: true
+  actor_lr: 0.0001
+  critic_lr: 0.001
+  tau: 0.05
+  target_update: step
+  policy_delay: 2
+  critic_warmup: 0
+  bc_lambda: null
+  q_filter: false
+  proposal: bc
+  proposal_rule: confident
+  policy_noise: 0.2
+  noise_clip: 0.5
+  exploration_noise: 0.2
+  random_action_prob: 0.2
+  buffer_size: 1000000
+  nstep: ${env.nstep}
+  nstep_buffer_size: 10000
+  nstep_clear: true
+logger:
+  backends: auto
