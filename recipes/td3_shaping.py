@@ -23,8 +23,8 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from rlshape.runs import clear_partial_run, finished_summary, has_checkpoint
-from rlshape.trainers import make_shaping_trainer
+from rlshape.runs import clear_partial_run, finished_summary
+from rlshape.trainers import latest_checkpoint, make_shaping_trainer
 
 
 @hydra.main(config_path="config", config_name="td3_shaping", version_base="1.3")
@@ -33,7 +33,7 @@ def main(cfg: DictConfig) -> dict:
     if (cfg.skip_done or cfg.resume) and (done := finished_summary(run_dir)) is not None:
         print(f"skipping {run_dir}: summary.json exists (the run has finished)")
         return done
-    if cfg.skip_done and not (cfg.resume and has_checkpoint(run_dir)):
+    if cfg.skip_done and not (cfg.resume and latest_checkpoint(f"{run_dir}/checkpoints")):
         clear_partial_run(run_dir)  # a cell killed before any checkpoint restarts from scratch
     run = make_shaping_trainer(cfg, run_dir, exp_name="td3_shaping")
     summary = run.train()

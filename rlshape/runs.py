@@ -162,11 +162,6 @@ def clear_partial_run(run_dir: str | Path) -> None:
     shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
 
 
-def has_checkpoint(run_dir: str | Path) -> bool:
-    """Whether ``run_dir/checkpoints`` names a checkpoint (``latest.json``)."""
-    return (Path(run_dir) / "checkpoints" / "latest.json").is_file()
-
-
 def seed_everything(seed: int, *, deterministic: bool = False) -> None:
     """Seed torch, numpy and ``random`` from ``seed``.
 

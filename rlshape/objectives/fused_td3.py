@@ -178,8 +178,8 @@ class FusedTD3:
             if (self.__dict__.get("bootstrap_proposal") is not None
                     or self.__dict__.get("return_bound_key") is not None):
                 raise ValueError("a bootstrap proposal or return bound needs the fused TD3 "
-                                 "update; this batch "
-                                 "carries priority weights, which only TorchRL's code handles")
+                                 "update, but this batch carries priority weights, which only "
+                                 "TorchRL's code handles")
             return TD3Loss.value_loss(self, tensordict)
         actor, critic, prefix = plan
         keys = self.tensor_keys

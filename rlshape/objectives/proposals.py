@@ -1,5 +1,6 @@
 """Action proposals from a frozen reference policy (IBRL, Hu et al. 2023): an
-option beyond the thesis, on by default in the TD3 recipe for shaped methods.
+option beyond the thesis (recipe key ``td3.proposal``, off by default; on in the
+``shaping_nf_ref`` / ``shaping_gan_ref`` presets).
 
 Why. A BC-initialised actor is competent before RL starts, but its first updates
 follow a critic that has not learned anything yet: within a few hundred updates

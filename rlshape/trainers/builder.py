@@ -255,15 +255,16 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
         actor_demos = potential is not None or hybrid  # demo states in the actor update
         # demo transitions in the critic batches for every method that uses the demos
         critic_demos = actor_demos or cfg.bc.epochs > 0
+        bounded = use_return_bound(cfg)
         replay = ShapingReplay(
             section.buffer_size, section.batch_size, gamma=section.gamma, nstep=section.nstep,
             nstep_capacity=section.nstep_buffer_size,
             demos=demos if actor_demos or critic_demos else None,
             demo_batch_size=section.demo_batch_size if actor_demos else 0, potential=potential,
             demo_critic_fraction=section.demo_critic_fraction if critic_demos else 0.0,
-            return_floor=pessimistic_value(section.gamma) if use_return_bound(cfg) else None,
+            return_floor=pessimistic_value(section.gamma) if bounded else None,
             device=device)
-        if use_return_bound(cfg):  # y ← max(y, G_t of the demos), a lower bound on Q*
+        if bounded:  # y ← max(y, G_t of the demos), a lower bound on Q*
             loss.set_return_bound(RETURN_BOUND_KEY)
         # IBRL-style proposals: a frozen copy of the BC actor competes with π (proposals.py)
         reference = ReferenceProposal(actor) if use_proposal(cfg) else None
