@@ -120,9 +120,10 @@ def hydra_arguments(out: Path, tasks: list[str], qualities: list[str], methods: 
 def resume_overrides(checkpoint_every: int | None) -> list[str]:
     """Recipe overrides that make an interrupted cell continue from its latest
     checkpoint (``checkpoint.every`` env steps apart, and on SIGTERM) instead of
-    restarting; none for ``None`` (a killed cell is then rerun from scratch)."""
+    restarting; for ``None``, ``overwrite=true`` (a killed cell is then rerun from
+    scratch, deleting what it left, its SIGTERM checkpoint included)."""
     if checkpoint_every is None:
-        return []
+        return ["overwrite=true"]
     return [f"checkpoint.every={int(checkpoint_every)}", "resume=true"]
 
 

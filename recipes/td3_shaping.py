@@ -10,6 +10,9 @@
     python recipes/td3_shaping.py env=peg3d seed=1 potential.scale=2
     python recipes/td3_shaping.py checkpoint.every=2000 hydra.run.dir=runs/a   # checkpoints;
     python recipes/td3_shaping.py checkpoint.every=2000 hydra.run.dir=runs/a resume=true
+    python recipes/td3_shaping.py hydra.run.dir=runs/a overwrite=true   # start runs/a over
+    python recipes/td3_shaping.py env=peg2d demos.path=demos/peg2d_suboptimal_40ep_seed0
+                                                        # your own saved demos
 
 Steps: demos → fit the potential(s) → BC-initialise the actor → TD3 on the shaped
 MDP with a TorchRL Collector and Trainer (:func:`rlshape.trainers.make_shaping_trainer`):
@@ -23,8 +26,8 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from rlshape.runs import clear_partial_run, finished_summary
-from rlshape.trainers import latest_checkpoint, make_shaping_trainer
+from rlshape.runs import finished_summary
+from rlshape.trainers import make_shaping_trainer
 
 
 @hydra.main(config_path="config", config_name="td3_shaping", version_base="1.3")
@@ -33,8 +36,8 @@ def main(cfg: DictConfig) -> dict:
     if (cfg.skip_done or cfg.resume) and (done := finished_summary(run_dir)) is not None:
         print(f"skipping {run_dir}: summary.json exists (the run has finished)")
         return done
-    if cfg.skip_done and not (cfg.resume and latest_checkpoint(f"{run_dir}/checkpoints")):
-        clear_partial_run(run_dir)  # a cell killed before any checkpoint restarts from scratch
+    # a folder holding a run is continued (resume=true), replaced (overwrite=true) or
+    # refused; a cell killed before its first checkpoint restarts (skip_done=true)
     run = make_shaping_trainer(cfg, run_dir, exp_name="td3_shaping")
     summary = run.train()
     if summary is None:  # stopped by SIGINT/SIGTERM after a checkpoint

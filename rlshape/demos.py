@@ -23,10 +23,22 @@ from pathlib import Path
 import torch
 
 
+def _env_kwargs_problem(env: str, env_kwargs: dict) -> str | None:
+    """Why ``make_env(env, **env_kwargs)`` refuses the kwargs, or ``None``."""
+    from rlshape.envs import make_env
+
+    try:
+        made = make_env(env, **env_kwargs)
+    except (TypeError, ValueError) as err:
+        return f"--env-kwargs {json.dumps(env_kwargs)} refused by {env}: {err}"
+    made.close()
+    return None
+
+
 def _make(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
-    from rlshape.data.datasets import export_minari, save_demos
+    from rlshape.data.datasets import export_minari, is_demo_dataset, save_demos
     from rlshape.envs import TASK_NAMES, expert_demos
 
     if args.env not in TASK_NAMES:
@@ -37,7 +49,25 @@ def _make(args: argparse.Namespace) -> int:
     if path.exists() and not args.overwrite:
         print(f"{path} exists; pass --overwrite to replace it", file=sys.stderr)
         return 1
-    env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    if path.exists() and not is_demo_dataset(path):  # checked before the expert rolls
+        print(f"{path} exists and is not an rlshape demo dataset: --overwrite only ever "
+              "replaces a demo dataset; choose another --out or --name", file=sys.stderr)
+        return 1
+    if args.episodes < 1:
+        print(f"--episodes={args.episodes} must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    except json.JSONDecodeError as err:
+        print(f"--env-kwargs is not valid JSON ({err}): {args.env_kwargs!r}; e.g. "
+              '\'{"start_noise": 0.02}\'', file=sys.stderr)
+        return 2
+    if not isinstance(env_kwargs, dict):
+        print(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}", file=sys.stderr)
+        return 2
+    if problem := _env_kwargs_problem(args.env, env_kwargs):
+        print(problem, file=sys.stderr)
+        return 2
     bar = tqdm(total=args.episodes, desc=f"{args.env} ({args.quality})", unit="ep",
                disable=args.no_progress)
     state = {"attempts": 0}
@@ -80,17 +110,17 @@ def _make(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from rlshape.data.datasets import META_FILE, load_demos
+    from rlshape.data.datasets import META_DIGEST, META_FILE, load_demos
 
     demos = load_demos(args.path)
     meta_file = Path(args.path) / META_FILE
     meta = json.loads(meta_file.read_text()) if meta_file.exists() else {}
-    n_eps = int(demos["episode"].max()) + 1 if "episode" in demos.keys() else 1
-    print(json.dumps({
+    n_eps = int(demos["episode"].unique().numel()) if "episode" in demos.keys() else None
+    print(json.dumps({  # the counts come from the data, the rest from the (verified) metadata
+        **{k: v for k, v in meta.items() if k not in ("keys", "files", META_DIGEST)},
         "path": str(args.path), "transitions": demos.shape[0], "episodes": n_eps,
         "observation_dim": demos["observation"].shape[-1],
         "action_dim": demos["action"].shape[-1],
-        **{k: v for k, v in meta.items() if k not in ("keys", "files")},
     }, indent=2))
     return 0
 
@@ -139,7 +169,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, FileExistsError) as err:  # bad input, named
+        print(f"rlshape-demos {args.command}: {err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

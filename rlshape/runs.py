@@ -15,6 +15,8 @@ from typing import Any, Iterable
 
 import torch
 
+from rlshape.config import AUTO_SCALE_DEFAULTS, POTENTIAL_KINDS, validate_config  # noqa: F401
+
 
 def select_device(spec: str = "auto") -> torch.device:
     """``"auto"`` → CUDA when available, else CPU; anything else is passed to torch."""
@@ -196,121 +198,82 @@ class Task:
     observation_dim: int
     action_dim: int
     demos: Any
+    #: where the demos came from and how many there are (written to summary.json)
+    demo_source: dict[str, Any] | None = None
+
+
+def _episode_count(demos: Any) -> int | None:
+    if "episode" in demos.keys():
+        return int(demos.get("episode").unique().numel())
+    if ("next", "done") in demos.keys(True):
+        return int(demos.get(("next", "done")).sum())
+    return None
+
+
+def load_task_demos(cfg: Any, env: Any) -> tuple[Any, dict[str, Any]]:
+    """The demos of a recipe config and a description of their source.
+
+    ``demos.path`` (a dataset saved by :func:`rlshape.data.save_demos` or
+    ``python -m rlshape.demos make``) or ``demos.minari`` (a Minari dataset id or
+    directory) are read and validated against ``env``'s observation width, action
+    width and action box (:func:`rlshape.data.validate_demos`); otherwise the
+    task's scripted expert rolls ``demos.episodes`` episodes of ``demos.quality``.
+    """
+    from rlshape.data import import_minari, load_demos, validate_demos
+    from rlshape.data.datasets import env_bounds
+
+    section = cfg.demos
+    path, minari = section.get("path"), section.get("minari")
+    if path is not None and minari is not None:
+        raise ValueError(f"demos.path={path!r} and demos.minari={minari!r}: give one source")
+    if path is not None:
+        demos = load_demos(Path(str(path)).expanduser(), env=env)
+        source = {"source": "path", "path": str(path)}
+    elif minari is not None:
+        demos = validate_demos(import_minari(str(minari)), **env_bounds(env),
+                               where=f"demos.minari={minari}")
+        source = {"source": "minari", "dataset": str(minari)}
+    else:
+        from rlshape.envs import expert_demos
+
+        demos = expert_demos(cfg.env.name, section.episodes, quality=section.quality,
+                             noise=section.noise, seed=cfg.seed, **cfg.env.kwargs)
+        source = {"source": "expert", "quality": str(section.quality),
+                  "noise": float(section.noise)}
+    source.update(pairs=int(demos.shape[0]), episodes=_episode_count(demos))
+    return demos, source
+
+
+def describe_demos(task_name: str, source: dict[str, Any]) -> str:
+    """One line for the run's log: the demos' source and counts."""
+    where = {"path": lambda: f"saved dataset {source.get('path')}",
+             "minari": lambda: f"Minari dataset {source.get('dataset')}",
+             "expert": lambda: f"{source.get('quality')} scripted expert"}[source["source"]]()
+    episodes = source.get("episodes")
+    return (f"{task_name}: {source['pairs']} demo pairs"
+            + (f" from {episodes} episodes" if episodes is not None else "") + f" ({where})")
 
 
 def make_task(cfg: Any, device: torch.device) -> Task:
     """Build the envs of ``cfg.env`` (seeded from ``cfg.seed``; the evaluation env
-    with a different seed) and roll the scripted expert for ``cfg.demos``."""
-    from rlshape.envs import expert_demos, make_env
+    with a different seed) and the demos of ``cfg.demos`` (:func:`load_task_demos`)."""
+    from rlshape.envs import make_env
 
     env = make_env(cfg.env.name, **cfg.env.kwargs)
     env.set_seed(cfg.seed)
     eval_env = make_env(cfg.env.name, **cfg.env.kwargs)
     eval_env.set_seed(cfg.seed + 10_000)
     action_spec = env.action_spec_unbatched.to(device)
-    demos = expert_demos(cfg.env.name, cfg.demos.episodes, quality=cfg.demos.quality,
-                         noise=cfg.demos.noise, seed=cfg.seed, **cfg.env.kwargs)
-    print(f"{cfg.env.name}: {demos.shape[0]} demo pairs from {cfg.demos.episodes} "
-          f"{cfg.demos.quality} episodes")
+    demos, source = load_task_demos(cfg, env)
+    print(describe_demos(cfg.env.name, source))
     return Task(env, eval_env, action_spec, env.observation_spec["observation"].shape[-1],
-                action_spec.shape[-1], demos)
-
-
-POTENTIAL_KINDS: tuple[str, ...] = ("nf", "flow", "gan", "none")
-#: what ``potential.scale=auto`` uses where a config lacks the key (the values of
-#: ``recipes/config/td3_shaping.yaml``; read by validation and by the fit alike)
-AUTO_SCALE_DEFAULTS: dict[str, Any] = {"auto_scale_rule": "gradient",
-                                       "auto_scale_gradient": 1.0, "auto_scale_target": 0.2}
-
-
-def validate_config(cfg: Any, num_demo_pairs: int) -> None:
-    """Refuse a recipe config whose values contradict each other or the task.
-
-    Called by the recipes once the demos are built, before anything is fitted.
-    ``cfg`` holds ``env``, ``potential`` and one algorithm section, ``td3`` or
-    ``sac``. Checks: ``env.name`` is a task and ``potential.kind`` a potential
-    (the valid names are listed); ``1 <= nstep <= env.horizon``; the demo batch
-    of the actor update (used with a potential or ``td3.bc_lambda``) is not above
-    ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in ``[0, 1)``;
-    ``td3.target_update`` is ``epoch`` or ``step``; ``potential.auto_scale_rule`` is
-    ``drop`` or ``gradient`` and ``auto_scale_gradient`` > 0; ``obs_norm`` and
-    ``critic_layer_norm`` are booleans; ``bc.only`` has BC epochs;
-    ``checkpoint.every`` is a positive number of env steps or null. The env
-    and method *config groups* are checked by Hydra itself, which lists the
-    available options. Raises ``ValueError`` listing every problem found.
-    """
-    from rlshape.envs import TASK_NAMES
-
-    problems = []
-    if cfg.env.name not in TASK_NAMES:
-        problems.append(f"env.name={cfg.env.name!r} is not a known task; valid: "
-                        f"{', '.join(TASK_NAMES)}")
-    kind = cfg.potential.kind
-    if kind is not None and kind not in POTENTIAL_KINDS:
-        problems.append(f"potential.kind={kind!r} is not a potential; valid: "
-                        f"{', '.join(POTENTIAL_KINDS)}")
-    from rlshape.potentials.autoscale import AUTO_SCALE_RULES
-
-    rule = cfg.potential.get("auto_scale_rule", AUTO_SCALE_DEFAULTS["auto_scale_rule"])
-    if rule not in AUTO_SCALE_RULES:
-        problems.append(f"potential.auto_scale_rule={rule!r} must be "
-                        + " or ".join(repr(r) for r in AUTO_SCALE_RULES))
-    slope = cfg.potential.get("auto_scale_gradient", AUTO_SCALE_DEFAULTS["auto_scale_gradient"])
-    if isinstance(slope, bool) or not isinstance(slope, (int, float)) or not slope > 0:
-        problems.append(f"potential.auto_scale_gradient={slope!r} must be a number > 0")
-    algo = "td3" if "td3" in cfg else "sac"
-    section = cfg[algo]
-    if not 1 <= section.nstep <= cfg.env.horizon:
-        problems.append(f"{algo}.nstep={section.nstep} must be between 1 and the episode "
-                        f"length env.horizon={cfg.env.horizon}")
-    uses_demos = kind not in (None, "none") or section.get("bc_lambda") is not None
-    batch = section.demo_batch_size
-    if batch < 0 or (uses_demos and batch > num_demo_pairs):
-        problems.append(f"{algo}.demo_batch_size={batch} must be between 0 and the "
-                        f"{num_demo_pairs} demo pairs (raise demos.episodes or lower it)")
-    fraction = section.get("demo_critic_fraction")
-    if fraction is not None and not 0.0 <= fraction < 1.0:
-        problems.append(f"{algo}.demo_critic_fraction={fraction} must be in [0, 1)")
-    target_update = section.get("target_update")
-    if target_update is not None and target_update not in ("epoch", "step"):
-        problems.append(f"{algo}.target_update={target_update!r} must be 'epoch' or 'step'")
-    for key in ("obs_norm", "critic_layer_norm"):  # a string such as "demos" is refused
-        if not isinstance(section.get(key, False), bool):
-            problems.append(f"{algo}.{key}={section.get(key)!r} must be true or false")
-    bc = cfg.get("bc")
-    from rlshape.objectives.proposals import PROPOSALS, SELECTION_RULES
-
-    init = section.get("critic_init", "default")
-    if init not in ("auto", "default", "pessimistic"):
-        problems.append(f"{algo}.critic_init={init!r} must be 'auto', 'default' or 'pessimistic'")
-    bound = section.get("return_bound", "none")
-    if bound not in ("auto", "demos", "none"):
-        problems.append(f"{algo}.return_bound={bound!r} must be 'auto', 'demos' or 'none'")
-    elif bound == "demos" and not section.get("demo_critic_fraction"):
-        problems.append(f"{algo}.return_bound=demos needs demo transitions in the critic "
-                        f"batches ({algo}.demo_critic_fraction > 0)")
-    proposal = section.get("proposal", "none") if algo == "td3" else "none"
-    if proposal not in PROPOSALS:
-        problems.append(f"td3.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")
-    elif section.get("proposal_rule", "confident") not in SELECTION_RULES:
-        problems.append(f"td3.proposal_rule={section.get('proposal_rule')!r} must be one of "
-                        f"{', '.join(SELECTION_RULES)}")
-    elif proposal == "bc" and (bc is None or bc.epochs <= 0):
-        problems.append("td3.proposal=bc needs bc.epochs > 0 (the reference is the BC actor)")
-    if bc is not None and bc.get("only") and bc.epochs <= 0:
-        problems.append("bc.only=true needs bc.epochs > 0 (it evaluates the BC-trained actor)")
-    every = (cfg.get("checkpoint") or {}).get("every")
-    if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every <= 0):
-        problems.append(f"checkpoint.every={every!r} must be a positive number of env steps "
-                        "(or null: checkpoints on SIGINT/SIGTERM only)")
-    if problems:
-        raise ValueError("inconsistent config:\n  " + "\n  ".join(problems))
+                action_spec.shape[-1], demos, source)
 
 
 def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim: int, *,
                               seed: int, progress: bool, device: torch.device,
                               exploration_noise: float | None = None,
-                              gamma: float | None = None):
+                              gamma: float | None = None, fit: bool = True):
     """Build, fit (batched over the ensemble) and freeze the potential described by
     a recipe's ``potential`` config; ``None`` when ``cfg.kind == "none"``.
 
@@ -324,7 +287,9 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
     target ``auto_scale_target``), and prints it. ``distill: true``
     (opt-in, e.g. ``+potential.distill=true``) then replaces the fitted potential by
     a :class:`~rlshape.potentials.DistilledPotential` fitted to it. ``compute_dtype``
-    (opt-in, e.g. ``bfloat16``) sets :attr:`PotentialBase.compute_dtype`."""
+    (opt-in, e.g. ``bfloat16``) sets :attr:`PotentialBase.compute_dtype`.
+    ``fit=False`` returns the potential unfitted (a resumed run loads its fitted
+    weights and k from the checkpoint)."""
     from rlshape.models import make_potential
 
     # options every potential takes, then those of one kind only (the others' constructors
@@ -341,6 +306,14 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
     potential = make_potential(cfg.kind, observation_dim, action_dim, ensemble=cfg.ensemble,
                                scale=1.0 if auto else float(cfg.scale),
                                grad_penalty=cfg.grad_penalty, **extra)
+    if potential is not None and not fit:
+        if cfg.get("distill"):
+            from rlshape.potentials import DistilledPotential
+
+            potential = DistilledPotential(observation_dim, action_dim)
+        if cfg.get("compute_dtype"):
+            potential.compute_dtype = str(cfg.compute_dtype)
+        return potential.to(device)
     if potential is not None:
         fit_kwargs = {} if cfg.epochs is None else {"epochs": cfg.epochs}
         if cfg.get("val_fraction") is not None:  # 0: fit on every demo pair (Algorithm 2)
@@ -403,6 +376,6 @@ def plot_learning_curve(rows: list[dict[str, float]], path: str | Path, title: s
     plt.close(fig)
 
 
-__all__ = ["RunRecorder", "Task", "clear_partial_run", "seed_everything", "finished_summary", "make_task", "plot_learning_curve", "select_device",
+__all__ = ["RunRecorder", "Task", "clear_partial_run", "describe_demos", "load_task_demos", "seed_everything", "finished_summary", "make_task", "plot_learning_curve", "select_device",
            "fit_potential_from_config", "schedule_from_config", "validate_config",
            "POTENTIAL_KINDS"]

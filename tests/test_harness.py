@@ -182,6 +182,7 @@ def test_harness_launcher_choice_and_sweeping_overrides(monkeypatch):
     assert "hydra.launcher.n_jobs=4" not in args and "method=td3,bc" in args
     assert "hydra.sweep.dir=benchmarks/results/x/runs" in args and "seed=0,1" in args
     assert not any(a.startswith(("resume=", "checkpoint.every=")) for a in args)
+    assert "overwrite=true" in args  # without checkpoints a killed cell restarts from scratch
     monkeypatch.setenv("PYTHONPATH", "/elsewhere")
     env = se.cell_environment()
     assert env["PYTHONPATH"].split(os.pathsep) == [str(se.ROOT), "/elsewhere"]

@@ -39,7 +39,7 @@ def _assert_same(a, b) -> None:
 def _make_legacy(path: Path) -> None:
     """Turn a dataset into one saved before checksums were recorded."""
     meta = json.loads((path / META_FILE).read_text())
-    del meta["files"]
+    del meta["files"], meta["metadata_sha256"]
     (path / META_FILE).write_text(json.dumps(meta, indent=2))
 
 
@@ -91,6 +91,7 @@ def test_missing_longer_and_corrupted_files_are_refused(saved):
         fh.write(b"\x00" * 8)
     meta = json.loads((saved / META_FILE).read_text())
     meta["files"].pop("action.memmap")  # skip to the next problem
+    meta.pop("metadata_sha256")  # (an edit the metadata's digest would otherwise catch first)
     (saved / META_FILE).write_text(json.dumps(meta))
     with pytest.raises(ValueError, match=r"step\.memmap is longer than saved"):
         load_demos(saved)
@@ -102,6 +103,7 @@ def test_missing_longer_and_corrupted_files_are_refused(saved):
 def test_recorded_paths_cannot_leave_the_dataset(saved):
     meta = json.loads((saved / META_FILE).read_text())
     meta["files"]["../elsewhere.memmap"] = {"size": 0, "sha256": ""}
+    meta.pop("metadata_sha256")
     (saved / META_FILE).write_text(json.dumps(meta))
     with pytest.raises(ValueError, match="not a path inside"):
         load_demos(saved)

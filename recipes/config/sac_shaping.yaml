@@ -9,6 +9,7 @@ seed: 0
 device: auto
 progress: true
 resume: false            # true: continue the run in hydra.run.dir from its latest checkpoint (same command)
+overwrite: false         # true: delete the run in hydra.run.dir (checkpoints, metrics, summary) and start over
 deterministic: false     # true: torch.use_deterministic_algorithms (CUDA); CPU runs repeat exactly without it
 checkpoint:
   every: null            # env steps between checkpoints in <run dir>/checkpoints; null: only on SIGINT/SIGTERM
@@ -19,6 +20,8 @@ demos:
   episodes: ${env.demo_episodes}
   quality: optimal
   noise: 0.0
+  path: null             # a saved demo dataset (python -m rlshape.demos make, rlshape.data.save_demos) instead of the scripted expert
+  minari: null           # a Minari dataset id or directory instead of the scripted expert
 
 potential:
   kind: gan              # nf | gan | none. GAN: measured on Reach-2D (seed 0), SAC+GAN held -7 from 3k steps on while SAC+NF collapsed

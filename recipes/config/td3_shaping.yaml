@@ -13,6 +13,7 @@ progress: true
 skip_done: false         # true: a run folder that already has summary.json is not rerun (harness resume)
 diagnostics: true        # log ∇Q̃, ∇Φ at π(s) and the drift from the demos (diag/* in metrics.csv)
 resume: false            # true: continue the run in hydra.run.dir from its latest checkpoint (same command)
+overwrite: false         # true: delete the run in hydra.run.dir (checkpoints, metrics, summary) and start over
 deterministic: false     # true: torch.use_deterministic_algorithms (CUDA); CPU runs repeat exactly without it
 checkpoint:
   every: null            # env steps between checkpoints in <run dir>/checkpoints; null: only on SIGINT/SIGTERM
@@ -23,6 +24,8 @@ demos:
   episodes: ${env.demo_episodes}
   quality: optimal       # optimal | suboptimal
   noise: 0.0             # std of Gaussian action noise in the demos
+  path: null             # a saved demo dataset (python -m rlshape.demos make, rlshape.data.save_demos) instead of the scripted expert
+  minari: null           # a Minari dataset id or directory instead of the scripted expert
 
 potential:
   kind: nf               # nf | gan | none (plain TD3, or TD3 + BC-init with bc.epochs > 0)

@@ -19,127 +19,26 @@ also store ``("next", "observation")``, ``("next", "reward")``, ``("next",
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
 import uuid
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
-import numpy as np
-import torch
 from tensordict import TensorDictBase
 
 from rlshape.data.integrity import load_memmap_verified, read_json, record_files
+from rlshape.data.validation import REQUIRED_KEYS, _as_bound, _Bound, _key_name, validate_demos
 
 FORMAT_NAME = "rlshape-demos"
 FORMAT_VERSION = 1
 META_FILE = "rlshape_demos.json"
-REQUIRED_KEYS = ("observation", "action")
-
-_Bound = float | Sequence[float] | torch.Tensor | np.ndarray | None
+META_DIGEST = "metadata_sha256"
 
 
-def _key_name(key) -> str:
-    return ".".join(key) if isinstance(key, tuple) else str(key)
-
-
-def _as_bound(bound: _Bound, dim: int, name: str) -> torch.Tensor | None:
-    if bound is None:
-        return None
-    t = torch.as_tensor(np.asarray(bound, dtype=np.float64), dtype=torch.float64)
-    if t.ndim == 0:
-        t = t.expand(dim)
-    if t.shape != (dim,):
-        raise ValueError(f"{name} must be a scalar or have shape ({dim},), got {tuple(t.shape)}")
-    return t
-
-
-def validate_demos(
-    demos: TensorDictBase,
-    *,
-    observation_dim: int | None = None,
-    action_dim: int | None = None,
-    action_low: _Bound = None,
-    action_high: _Bound = None,
-    atol: float = 1e-5,
-) -> TensorDictBase:
-    """Check a demo TensorDict and return it unchanged; raise ``ValueError`` naming the field.
-
-    Checks: it is a TensorDict with one batch dimension and ``N > 0`` rows; the
-    keys ``"observation"`` and ``"action"`` exist, are floating point, have shape
-    ``[N, d]`` (and ``d`` matches ``observation_dim``/``action_dim`` if given) and
-    are finite; ``("next", "observation")`` (if present) matches
-    ``"observation"``; ``("next", "reward")`` (if present) is finite floating point
-    ``[N]`` or ``[N, 1]``; ``"episode"``/``"step"`` (if present) are integer
-    ``[N]``; actions lie within ``[action_low, action_high]`` (± ``atol``).
-    """
-    if not isinstance(demos, TensorDictBase):
-        raise ValueError(f"demos must be a TensorDict, got {type(demos).__name__}")
-    if demos.batch_dims != 1:
-        raise ValueError(
-            f"demos must have exactly one batch dimension [N], got batch_size {tuple(demos.batch_size)}"
-        )
-    n = demos.batch_size[0]
-    if n == 0:
-        raise ValueError("demos is empty: batch size [0] (no transitions)")
-    keys = set(demos.keys(True, True))
-    for key in REQUIRED_KEYS:
-        if key not in keys:
-            raise ValueError(f"demos is missing the required key {key!r}")
-
-    def _check_float(key, expected_dim: int | None, name_dim: str):
-        value = demos.get(key)
-        name = _key_name(key)
-        if not torch.is_floating_point(value):
-            raise ValueError(f"demos field {name!r} must be floating point, got dtype {value.dtype}")
-        if value.ndim != 2:
-            raise ValueError(
-                f"demos field {name!r} must have shape [N, {name_dim}], got {tuple(value.shape)}"
-            )
-        if expected_dim is not None and value.shape[-1] != expected_dim:
-            raise ValueError(
-                f"demos field {name!r} has {value.shape[-1]} columns, expected "
-                f"{name_dim}={expected_dim}"
-            )
-        if not torch.isfinite(value).all():
-            raise ValueError(f"demos field {name!r} contains NaN or inf values")
-        return value
-
-    obs = _check_float("observation", observation_dim, "observation_dim")
-    action = _check_float("action", action_dim, "action_dim")
-    if ("next", "observation") in keys:
-        _check_float(("next", "observation"), obs.shape[-1], "observation_dim")
-    if ("next", "reward") in keys:
-        reward = demos.get(("next", "reward"))
-        if not torch.is_floating_point(reward):
-            raise ValueError(f"demos field 'next.reward' must be floating point, got {reward.dtype}")
-        if tuple(reward.shape) not in ((n,), (n, 1)):
-            raise ValueError(f"demos field 'next.reward' must have shape [N, 1], got {tuple(reward.shape)}")
-        if not torch.isfinite(reward).all():
-            raise ValueError("demos field 'next.reward' contains NaN or inf values")
-    for key in ("episode", "step"):
-        if key in keys:
-            value = demos.get(key)
-            if torch.is_floating_point(value) or value.dtype == torch.bool or tuple(value.shape) != (n,):
-                raise ValueError(
-                    f"demos field {key!r} must be an integer tensor of shape [N], got "
-                    f"{value.dtype} {tuple(value.shape)}"
-                )
-    act_dim = action.shape[-1]
-    low = _as_bound(action_low, act_dim, "action_low")
-    high = _as_bound(action_high, act_dim, "action_high")
-    a64 = action.to(torch.float64)
-    if low is not None and (a64 < low - atol).any():
-        row = int((a64 < low - atol).any(-1).nonzero()[0])
-        raise ValueError(f"demos field 'action' is below action_low (first at row {row})")
-    if high is not None and (a64 > high + atol).any():
-        row = int((a64 > high + atol).any(-1).nonzero()[0])
-        raise ValueError(f"demos field 'action' is above action_high (first at row {row})")
-    return demos
-
-
-def _env_bounds(env) -> dict[str, Any]:
+def env_bounds(env) -> dict[str, Any]:
     """``observation_dim``, ``action_dim`` and action bounds read from a TorchRL env."""
     spec = env.action_spec
     out: dict[str, Any] = {
@@ -151,6 +50,23 @@ def _env_bounds(env) -> dict[str, Any]:
         out["action_low"] = space.low.reshape(-1, spec.shape[-1])[0].double()
         out["action_high"] = space.high.reshape(-1, spec.shape[-1])[0].double()
     return out
+
+
+def is_demo_dataset(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a directory holding an rlshape demo dataset (its
+    ``rlshape_demos.json`` names the format); the only kind of folder
+    ``overwrite=True`` may replace."""
+    path = Path(path)
+    try:
+        meta = read_json(path / META_FILE, label="demo dataset") if path.is_dir() else None
+    except ValueError:
+        return False
+    return isinstance(meta, dict) and meta.get("format") == FORMAT_NAME
+
+
+def _meta_digest(meta: dict[str, Any]) -> str:
+    body = {k: v for k, v in meta.items() if k != META_DIGEST}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def save_demos(demos: TensorDictBase, path: str | os.PathLike, *, overwrite: bool = False,
@@ -166,6 +82,10 @@ def save_demos(demos: TensorDictBase, path: str | os.PathLike, *, overwrite: boo
     path = Path(path)
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} already exists; pass overwrite=True to replace it")
+    if path.exists() and not is_demo_dataset(path):
+        raise FileExistsError(f"{path} exists and is not an rlshape demo dataset (no "
+                              f"{META_FILE}): overwrite=True only ever replaces a demo "
+                              "dataset; choose another path")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
     try:
@@ -178,6 +98,7 @@ def save_demos(demos: TensorDictBase, path: str | os.PathLike, *, overwrite: boo
             **(metadata or {}),
             "files": record_files(tmp, exclude=(META_FILE,)),
         }
+        meta[META_DIGEST] = _meta_digest(meta)  # an edited metadata file is detected on load
         (tmp / META_FILE).write_text(json.dumps(meta, indent=2))
         if path.exists():  # overwrite: move the old one aside only now
             old = path.parent / f".{path.name}.old-{uuid.uuid4().hex[:8]}"
@@ -217,9 +138,16 @@ def load_demos(
                              or meta.get("version", 0) > FORMAT_VERSION):
         raise ValueError(f"{path} is not an rlshape demo dataset of a supported version: {meta}")
     meta = meta or {}
+    if META_DIGEST in meta and meta[META_DIGEST] != _meta_digest(meta):
+        raise ValueError(f"demo dataset file {path / META_FILE} was edited after saving: its "
+                         f"content no longer matches the {META_DIGEST} recorded in it (the "
+                         "dataset's description cannot be trusted; save the demos again)")
     demos = load_memmap_verified(path, meta.get("files"), exclude=(META_FILE,),
                                  expected_keys=meta.get("keys"), label="demo dataset")
-    checks = _env_bounds(env) if env is not None else {}
+    if "num_transitions" in meta and int(meta["num_transitions"]) != demos.shape[0]:
+        raise ValueError(f"{path / META_FILE} records {meta['num_transitions']} transitions but "
+                         f"the data hold {demos.shape[0]}")
+    checks = env_bounds(env) if env is not None else {}
     given = {"observation_dim": observation_dim, "action_dim": action_dim,
              "action_low": action_low, "action_high": action_high}
     checks.update({k: v for k, v in given.items() if v is not None})
@@ -240,4 +168,4 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["save_demos", "load_demos", "validate_demos", "export_minari", "import_minari"]
+__all__ = ["is_demo_dataset", "save_demos", "load_demos", "validate_demos", "export_minari", "import_minari"]

@@ -89,12 +89,13 @@ def _checked_rel(rel: str, root: Path) -> str:
 def copy_verified(
     root: str | Path,
     recorded: Mapping[str, Mapping[str, Any]] | None,
-    dest: str | Path,
+    dest: str | Path | None,
     *,
     exclude: Collection[str] = (),
     label: str = "dataset",
 ) -> dict[str, int]:
-    """Copy the recorded files of ``root`` into ``dest``, verifying each one.
+    """Copy the recorded files of ``root`` into ``dest``, verifying each one
+    (``dest=None``: only verify, copying nothing).
 
     Every file is opened read-only and hashed while it is copied, so ``root`` is
     never written to and the copy holds exactly the bytes that were checked.
@@ -105,15 +106,17 @@ def copy_verified(
         ValueError: naming the file, when it is missing or its size or SHA-256
             differs from the record.
     """
-    root, dest = Path(root), Path(dest)
-    dest.mkdir(parents=True, exist_ok=True)
+    root = Path(root)
+    dest = None if dest is None else Path(dest)
+    if dest is not None:
+        dest.mkdir(parents=True, exist_ok=True)
     names = _files(root, exclude) if recorded is None else sorted(recorded)
     sizes = {}
     for rel in names:
         src = root / _checked_rel(rel, root)
         if not src.is_file():
             raise ValueError(f"{label} file {src} is missing")
-        size, sha = _copy_hashing(src, dest / rel)
+        size, sha = _copy_hashing(src, None if dest is None else dest / rel)
         sizes[rel] = size
         if recorded is None:
             continue

@@ -16,6 +16,7 @@ from rlshape.data.buffers import (
 )
 from rlshape.data.nstep import TerminalAwareMultiStep
 from rlshape.data.returns import RETURN_BOUND_KEY, discounted_returns
+from rlshape.data.validation import validate_demos
 
 
 class ShapingReplay:
@@ -29,7 +30,9 @@ class ShapingReplay:
         nstep: n for the n-step buffer; ``1`` disables it.
         nstep_capacity: size of Bⁿ; it holds only the latest transitions, which come
             from a policy close to the current one.
-        demos: demonstration TensorDict ``[N]`` for the actor update, or ``None``.
+        demos: demonstration TensorDict ``[N]`` for the actor update, or ``None``;
+            validated (:func:`~rlshape.data.validate_demos`: finite values, the
+            potential's widths), and every collected batch must have its widths.
         demo_batch_size: demo states drawn per actor update (with ``batch_size``
             RL states, a fixed ratio).
         potential: frozen potential whose Φ(s,a) is cached at insertion under
@@ -68,8 +71,15 @@ class ShapingReplay:
             raise ValueError(f"nstep must be >= 1, got {nstep}")
         if not 0.0 <= demo_critic_fraction < 1.0:
             raise ValueError(f"demo_critic_fraction must be in [0, 1), got {demo_critic_fraction}")
+        if demos is not None:  # one validator for every entry point (data/validation.py)
+            validate_demos(demos, observation_dim=getattr(potential, "observation_dim", None),
+                           action_dim=getattr(potential, "action_dim", None),
+                           where="ShapingReplay")
         self.nstep = nstep
         self.batch_size = batch_size
+        #: (observation, action) widths of the demos; every collected batch must match
+        self._widths = None if demos is None else (demos.get("observation").shape[-1],
+                                                   demos.get("action").shape[-1])
         demo_critic_batch = int(round(demo_critic_fraction * batch_size))
         rl_batch = batch_size - demo_critic_batch
         one_step_batch = rl_batch if nstep == 1 else rl_batch - batch_size // 2
@@ -99,7 +109,9 @@ class ShapingReplay:
             missing = [k for k in keys if k not in demos.keys(True)]
             if missing:
                 raise ValueError(f"demo_critic_fraction > 0 needs demo transitions; the demos "
-                                 f"lack {missing}")
+                                 f"lack {missing} (demos of (s, a) pairs only: set "
+                                 "demo_critic_fraction=0, td3.demo_critic_fraction=0 in the "
+                                 "recipe)")
             data = demos.select(*keys).reshape(-1).to(device)
             if return_floor is not None:  # G_t of the demos: Q* ≥ G_t
                 data.set(RETURN_BOUND_KEY, discounted_returns(
@@ -115,6 +127,13 @@ class ShapingReplay:
 
     def extend(self, data: TensorDictBase) -> None:
         """Store collected transitions (time dimension last) in B and Bⁿ."""
+        if self._widths is not None:
+            widths = (data.get("observation").shape[-1], data.get("action").shape[-1])
+            if widths != self._widths:
+                raise ValueError(
+                    f"ShapingReplay.extend: collected transitions have observation/action "
+                    f"widths {widths}, but the demos have {self._widths}: the demos do not "
+                    "come from this env")
         if self.potential is not None:
             data = add_potential(self.potential, data, self.cache_key)
         if self.return_floor is not None:  # RL rows: the trivial bound

@@ -48,6 +48,22 @@ def _is_stochastic(actor: TensorDictModuleBase) -> bool:
     return hasattr(actor, "get_dist")
 
 
+def _actor_sizes(actor: TensorDictModuleBase) -> tuple[int | None, int | None, object]:
+    """``(observation_dim, action_dim, action space)`` read from the actor's modules:
+    the first ``nn.Linear``'s input width and the bounded output's (TorchRL
+    ``TanhModule``) action spec; ``None`` where the actor has no such module."""
+    from torch import nn
+    from torchrl.modules import TanhModule
+
+    obs_dim = next((m.in_features for m in actor.modules()
+                    if isinstance(m, nn.Linear) and not isinstance(m, nn.LazyLinear)), None)
+    tanh = next((m for m in actor.modules() if isinstance(m, TanhModule)), None)
+    spec = tanh.spec["action"] if tanh is not None and "action" in tanh.spec.keys() else None
+    if spec is None:
+        return obs_dim, None, None
+    return obs_dim, spec.shape[-1], getattr(spec, "space", None)
+
+
 def pretrain_bc(
     actor: TensorDictModuleBase,
     demos: TensorDictBase,
@@ -73,19 +89,25 @@ def pretrain_bc(
             2000 with batch 128).
         criterion: ``"mse"`` (eq 4.13), ``"nll"`` (eq 4.14), or ``"auto"`` (NLL for
             actors with ``get_dist``, MSE otherwise).
+        action_low, action_high: the action box, for the NLL's squashing and for
+            the check that every demo action lies inside it (a deterministic
+            actor's own bounds, read from its ``TanhModule``, take precedence).
+
+    The demos are validated first (:func:`rlshape.data.validate_demos`, against the
+    actor's input width, action width and action box); a bad set raises
+    ``ValueError`` naming the problem before any weight changes.
         val_fraction: fraction of the pairs held out; when > 0, training stops
             after ``patience`` epochs without a lower held-out loss and the actor
             is left at its best held-out epoch. 0 trains on every pair for
             ``epochs`` epochs.
         progress: show a tqdm progress bar.
     """
-    if demos.batch_size.numel() == 0:
-        raise ValueError("cannot behaviour-clone from an empty demonstration set")
-    for key in ("observation", "action"):
-        if key not in demos.keys():
-            raise ValueError(f"demonstrations lack the key {key!r}")
-        if not torch.isfinite(demos.get(key)).all():
-            raise ValueError(f"demonstration {key!r} contains NaN or inf")
+    from rlshape.data.validation import validate_demos
+
+    obs_dim, act_dim, space = _actor_sizes(actor)
+    low, high = (space.low, space.high) if space is not None else (action_low, action_high)
+    validate_demos(demos, observation_dim=obs_dim, action_dim=act_dim, action_low=low,
+                   action_high=high, where="pretrain_bc")
     if criterion == "auto":
         criterion = "nll" if _is_stochastic(actor) else "mse"
     if criterion not in ("mse", "nll"):

@@ -104,7 +104,20 @@ class PotentialBase(TensorDictModuleBase):
 
     @property
     def is_fitted(self) -> bool:
+        """True after :meth:`fit`, or after loading the complete state dict of a
+        fitted potential of the same kind and sizes."""
         return bool(self.normalizer.fitted)
+
+    def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False):
+        """``nn.Module.load_state_dict``; a load that leaves any of this potential's
+        weights missing (``strict=False`` with another kind's or a partial state)
+        marks it unfitted, since its weights are then not a fitted potential's."""
+        result = super().load_state_dict(state_dict, strict=strict, assign=assign)
+        if result.missing_keys:
+            for module in self.modules():
+                if isinstance(module, InputNormalizer):
+                    module.fitted.fill_(False)
+        return result
 
     # ------------------------------------------------------------------ evaluation
     def _raw(self, x: Tensor) -> Tensor:  # pragma: no cover - abstract
@@ -189,8 +202,14 @@ class PotentialBase(TensorDictModuleBase):
         patience: int | None | object = _DEFAULT,
         progress: bool = True,
         seed: int = 0,
+        action_low: Any = None,
+        action_high: Any = None,
     ) -> dict[str, list]:
         """Fit on ``demos`` (TensorDict ``[N]`` with "observation", "action").
+
+        The demos are validated first (:func:`rlshape.data.validate_demos`: sizes,
+        finite values, and actions inside ``[action_low, action_high]`` when the
+        env's action box is given); a bad set raises ``ValueError`` naming it.
 
         An epoch is one pass over the training split (at least one mini-batch).
         ``val_fraction`` of the pairs is held out; if ``patience`` is not None,
@@ -202,6 +221,7 @@ class PotentialBase(TensorDictModuleBase):
         return fit_stacked(
             [self], demos, epochs=epochs, batch_size=batch_size, lr=lr,
             val_fraction=val_fraction, patience=patience, progress=progress, seed=seed,
+            action_low=action_low, action_high=action_high,
         )[0]
 
 
@@ -224,6 +244,8 @@ def fit_stacked(
     patience: int | None | object = _DEFAULT,
     progress: bool = True,
     seed: int = 0,
+    action_low: Any = None,
+    action_high: Any = None,
 ) -> list[dict[str, list]]:
     """Train K same-configuration potentials together (one batched network).
 
@@ -241,7 +263,9 @@ def fit_stacked(
         raise ValueError(f"epochs and batch_size must be >= 1, got {epochs}, {batch_size}")
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
-    obs, act = check_demos(demos, members[0].observation_dim, members[0].action_dim)
+    obs, act = check_demos(demos, members[0].observation_dim, members[0].action_dim,
+                           where=f"{cls.__name__}.fit", action_low=action_low,
+                           action_high=action_high)
     for m in members:
         m.normalizer.fit(obs, act)
     ref = members[0].normalizer.obs_loc

@@ -8,49 +8,31 @@
 """
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from tensordict import TensorDictBase
 from torch import nn, Tensor
+
+from rlshape.data.validation import validate_demos
 
 __all__ = ["InputNormalizer", "check_demos"]
 
 
 def check_demos(
-    demos: TensorDictBase, observation_dim: int, action_dim: int
+    demos: TensorDictBase, observation_dim: int, action_dim: int, *, where: str | None = None,
+    action_low: Any = None, action_high: Any = None,
 ) -> tuple[Tensor, Tensor]:
     """Validate a demonstration TensorDict and return ``(observation, action)``.
 
-    Raises ``ValueError`` naming the problem: not a TensorDict, missing keys, empty,
-    wrong batch rank, wrong feature sizes, non-finite values.
+    The checks are :func:`rlshape.data.validate_demos`'s (the one demo validator):
+    not a TensorDict, missing keys, empty, wrong batch rank, wrong feature sizes,
+    non-finite values, and (when the bounds are given) actions outside the action box
+    each raise a ``ValueError`` that names the problem.
     """
-    if not isinstance(demos, TensorDictBase):
-        raise ValueError(
-            f"demos must be a TensorDict with keys 'observation' and 'action', "
-            f"got {type(demos).__name__}"
-        )
-    missing = [k for k in ("observation", "action") if k not in demos.keys()]
-    if missing:
-        raise ValueError(f"demos is missing key(s) {missing}; it has {list(demos.keys())}")
-    obs, act = demos.get("observation"), demos.get("action")
-    if obs.ndim != 2 or act.ndim != 2:
-        raise ValueError(
-            "demos must have batch dims [N]: expected 'observation' [N, obs_dim] and "
-            f"'action' [N, act_dim], got {tuple(obs.shape)} and {tuple(act.shape)}"
-        )
-    if obs.shape[0] == 0:
-        raise ValueError("demos is empty (0 state-action pairs)")
-    if obs.shape[0] != act.shape[0]:
-        raise ValueError(
-            f"'observation' has {obs.shape[0]} rows but 'action' has {act.shape[0]}"
-        )
-    _check_sizes(obs, act, observation_dim, action_dim)
-    for key, value in (("observation", obs), ("action", act)):
-        if not value.is_floating_point():
-            raise ValueError(f"demos[{key!r}] must be floating point, got {value.dtype}")
-        if not torch.isfinite(value).all():
-            bad = int((~torch.isfinite(value)).any(-1).sum())
-            raise ValueError(f"demos[{key!r}] contains NaN or inf values ({bad} rows)")
-    return obs, act
+    validate_demos(demos, observation_dim=observation_dim, action_dim=action_dim, where=where,
+                   action_low=action_low, action_high=action_high)
+    return demos.get("observation"), demos.get("action")
 
 
 def _check_sizes(obs: Tensor, act: Tensor, observation_dim: int, action_dim: int) -> None:

@@ -14,8 +14,7 @@ the recipes' sections: ``resume``, ``deterministic``, ``checkpoint.every``,
 """
 from __future__ import annotations
 
-import shutil
-import time
+import contextlib
 import warnings
 from dataclasses import dataclass
 from functools import partial
@@ -52,7 +51,9 @@ from rlshape.runs import (
     select_device,
     validate_config,
 )
-from rlshape.trainers.checkpoint import CheckpointHook, latest_checkpoint, load_checkpoint
+from rlshape.trainers.checkpoint import CheckpointHook, latest_checkpoint, open_checkpoint
+from rlshape.trainers.run_folder import (POTENTIAL_FILE, checkpoint_extras, prepare_run_folder,
+                                         restore_potential)
 from rlshape.trainers.hooks import (
     BCPretrainHook,
     DemoActorStates,
@@ -90,6 +91,10 @@ class ShapingRun:
     #: the policy that acts and is evaluated: the actor, or a ProposalPolicy over it
     policy: Any = None
     save_actor: bool = True
+    #: the training env (a resumed run reseeds it for fresh episodes)
+    env: Any = None
+    #: the demos' source and counts (:func:`rlshape.runs.load_task_demos`)
+    demo_source: dict | None = None
 
     @property
     def signal_received(self) -> int | None:
@@ -103,7 +108,8 @@ class ShapingRun:
             self.evaluation.log_row(int(cfg.env.total_frames), 0)
             torch.save(self.actor.state_dict(), self.run_dir / "actor.pt")
             return self.recorder.finish({"env_steps": 0, "updates": 0,
-                                         "wall_time_s": self.evaluation.wall_time},
+                                         "wall_time_s": self.evaluation.wall_time,
+                                         "demos": self.demo_source},
                                         title=f"BC on {cfg.env.name}, seed {cfg.seed}")
         try:
             self.trainer.train()
@@ -123,6 +129,7 @@ class ShapingRun:
             "env_steps": int(self.trainer.collected_frames),
             "updates": int(self.trainer.optimization_stepper.num_updates),
             "wall_time_s": self.evaluation.wall_time,
+            "demos": self.demo_source,
         }, title=self.title)
 
 
@@ -177,27 +184,50 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
     """Build the run described by a recipe config (``td3_shaping.yaml`` or
     ``sac_shaping.yaml``) with its run folder ``run_dir``.
 
-    The build always repeats the start-up deterministically (envs, demos,
-    potential fit, networks). With ``resume=true`` and a checkpoint in
-    ``run_dir/checkpoints``, that checkpoint is then verified and loaded:
-    weights, optimisers, replay buffers, counters, RNG states and the
-    ``metrics.csv`` rows replace the fresh ones, and BC pre-training is
-    skipped. Otherwise stale checkpoints in ``run_dir`` are removed.
+    The config is validated first (:func:`rlshape.config.validate_config`), then
+    the run folder is checked (:func:`rlshape.trainers.run_folder.prepare_run_folder`:
+    a folder holding a run is only continued with ``resume=true`` or replaced with
+    ``overwrite=true``; a refusal changes no file). With ``resume=true`` and a
+    checkpoint, that checkpoint is verified and its config compared with this
+    one; the build then repeats the start-up deterministically (envs, demos,
+    networks) but loads the fitted potential and its k from the checkpoint
+    instead of fitting it, and finally weights, optimisers, replay buffers,
+    counters, RNG states and the ``metrics.csv`` rows replace the fresh ones, and
+    BC pre-training is skipped.
     """
+    run_dir = Path(run_dir)
+    validate_config(cfg)  # every value, before anything is built or written
+    config = OmegaConf.to_container(cfg, resolve=True)
+    resume_from = prepare_run_folder(run_dir, config)  # refuses before changing a file
+    with contextlib.ExitStack() as stack:
+        restored = stack.enter_context(open_checkpoint(resume_from)) if resume_from else None
+        run = _build(cfg, run_dir, config, exp_name, restored)
+        if restored is not None:
+            run.trainer.load_from_file(restored)
+            run.env.set_seed(int(cfg.seed) + int(run.trainer.collected_frames))  # fresh episodes
+            run.resumed_from = resume_from
+            print(f"resumed from {resume_from} at {run.trainer.collected_frames} env steps",
+                  flush=True)
+    return run
+
+
+def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
+           restored: Path | None) -> ShapingRun:
+    """The body of :func:`make_shaping_trainer`; ``restored`` is the verified copy
+    of the checkpoint to resume (its potential is loaded instead of fitted)."""
     algo = "td3" if "td3" in cfg else "sac"
     section = cfg[algo]
-    run_dir = Path(run_dir)
     device = select_device(cfg.device)
     seed_everything(cfg.seed, deterministic=bool(cfg.get("deterministic", False)))
-    recorder = RunRecorder(run_dir, OmegaConf.to_container(cfg, resolve=True),
-                           backends=cfg.logger.backends, exp_name=exp_name or f"{algo}_shaping",
-                           optimal_return=cfg.env.optimal_return)
 
     # 1. Environments and demonstrations
     task = make_task(cfg, device)
     env, eval_env, demos, action_spec = task.env, task.eval_env, task.demos, task.action_spec
     obs_dim, act_dim = task.observation_dim, task.action_dim
-    validate_config(cfg, demos.shape[0])  # clear errors for inconsistent values
+    validate_config(cfg, demos.shape[0])  # the demo batches against the demo set
+    recorder = RunRecorder(run_dir, config, backends=cfg.logger.backends,
+                           exp_name=exp_name or f"{algo}_shaping",
+                           optimal_return=cfg.env.optimal_return)
     hybrid = algo == "td3" and section.bc_lambda is not None
     if hybrid and cfg.potential.kind != "none":
         warnings.warn(f"td3.bc_lambda={section.bc_lambda} with potential.kind="
@@ -208,8 +238,16 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
     # 2. Shaping potential: fit K members (batched), then frozen
     extra = dict(exploration_noise=section.exploration_noise, gamma=section.gamma) \
         if algo == "td3" else {}
+    # (a resumed run loads the fitted potential and its k from the checkpoint instead)
+    resumed_potential = restored is not None and (restored / POTENTIAL_FILE).exists()
     potential = fit_potential_from_config(cfg.potential, demos, obs_dim, act_dim, seed=cfg.seed,
-                                          progress=cfg.progress, device=device, **extra)
+                                          progress=cfg.progress, device=device,
+                                          fit=not resumed_potential, **extra)
+    if resumed_potential and potential is not None:
+        restore_potential(potential, restored)
+        potential.to(device)
+        print(f"potential: restored from {restored.name} (k = {float(potential.scale):.3g}), "
+              "not refitted")
     schedule = schedule_from_config(cfg.potential)  # k_t multiplier (§4.4.5)
 
     # 3. Actor and critic; BC initialisation (eq 4.13 / 4.14) runs at the Trainer's setup
@@ -316,7 +354,8 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
     ckpt_cfg = cfg.get("checkpoint") or {}
     checkpointing = CheckpointHook(run_dir / "checkpoints", every=ckpt_cfg.get("every"),
                                    keep=int(ckpt_cfg.get("keep", 2)),
-                                   on_signal=bool(ckpt_cfg.get("on_signal", True)))
+                                   on_signal=bool(ckpt_cfg.get("on_signal", True)),
+                                   extras=checkpoint_extras(config, potential))
     diag_demos = demos[torch.randperm(demos.shape[0], generator=torch.Generator().manual_seed(0))
                        [:256]].to(device)
 
@@ -350,22 +389,13 @@ def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None 
                 ).register(trainer)
     checkpointing.register(trainer)
 
-    # 7. Resume from the latest checkpoint, or start clean
+    # 7. The run; make_shaping_trainer loads the checkpoint into it when resuming
     name = "TD3" if algo == "td3" else "SAC"
-    run = ShapingRun(cfg, run_dir, trainer, recorder, actor, loss, replay, evaluation,
-                     checkpointing, bc, save_actor=algo == "td3", policy=acting,
-                     title=f"{name}+shaping ({cfg.potential.kind}) on {cfg.env.name}, "
-                           f"seed {cfg.seed}")
-    if cfg.get("resume", False) and (path := latest_checkpoint(run_dir / "checkpoints")):
-        load_checkpoint(trainer, path)
-        env.set_seed(int(cfg.seed) + int(trainer.collected_frames))  # fresh episodes
-        run.resumed_from = path
-        print(f"resumed from {path} at {trainer.collected_frames} env steps", flush=True)
-    else:
-        if cfg.get("resume", False):
-            print(f"resume=true: no checkpoint in {run_dir / 'checkpoints'}, starting fresh")
-        shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
-    return run
+    return ShapingRun(cfg, run_dir, trainer, recorder, actor, loss, replay, evaluation,
+                      checkpointing, bc, save_actor=algo == "td3", policy=acting, env=env,
+                      demo_source=task.demo_source,
+                      title=f"{name}+shaping ({cfg.potential.kind}) on {cfg.env.name}, "
+                            f"seed {cfg.seed}")
 
 
 __all__ = ["ShapingRun", "critic_start", "make_shaping_trainer", "use_proposal",

@@ -15,6 +15,9 @@ Layout under ``<run_dir>/checkpoints/``::
     step_000001600/
     latest.json           {"name": "step_000001600", "step": 1600, "checksums_sha256": ...}
 
+A missing or broken ``latest.json`` is not fatal: :func:`latest_checkpoint` then
+takes the newest step checkpoint whose files all verify.
+
 Writing is atomic: a checkpoint is built in a hidden staging directory, its
 checksums are recorded, it is renamed into place, and only then is
 ``latest.json`` replaced (temp file + ``os.replace``). A kill at any moment
@@ -31,6 +34,7 @@ continues from the checkpoint but is not bit-identical to an uninterrupted one.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -39,8 +43,9 @@ import signal
 import tempfile
 import threading
 import uuid
+import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterator
 
 from torchrl.checkpoint import GlobalRNGState
 from torchrl.trainers import TrainerHookBase
@@ -60,9 +65,12 @@ def _atomic_write_json(path: Path, value: Any) -> None:
     os.replace(tmp, path)
 
 
-def save_checkpoint(trainer: Any, directory: str | Path, *, keep: int = 2) -> Path:
+def save_checkpoint(trainer: Any, directory: str | Path, *, keep: int = 2,
+                    extras: Callable[[Path], None] | None = None) -> Path:
     """Write the Trainer's checkpoint for its current env-step count under
-    ``directory`` and point ``latest.json`` at it; keep the ``keep`` newest."""
+    ``directory`` and point ``latest.json`` at it; keep the ``keep`` newest.
+    ``extras(stage)`` may add files to the checkpoint before it is checksummed
+    (the recipes add the run's config and its fitted potential)."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     for stale in directory.glob(".step_*"):  # left by a save that was killed
@@ -72,6 +80,8 @@ def save_checkpoint(trainer: Any, directory: str | Path, *, keep: int = 2) -> Pa
     stage = directory / f".{name}.stage-{uuid.uuid4().hex}"
     trainer.checkpoint.save(stage, metadata={"collected_frames": step,
                                              "optim_steps": int(trainer._optim_count)})
+    if extras is not None:
+        extras(stage)
     checksums = record_files(stage)
     _atomic_write_json(stage / CHECKSUMS, checksums)
     final = directory / name
@@ -88,28 +98,78 @@ def save_checkpoint(trainer: Any, directory: str | Path, *, keep: int = 2) -> Pa
     return final
 
 
-def latest_checkpoint(directory: str | Path) -> Path | None:
-    """The checkpoint ``latest.json`` names under ``directory``; ``None`` if none."""
-    pointer = read_json(Path(directory) / LATEST, label="checkpoint")
-    if pointer is None:
-        return None
-    path = Path(directory) / str(pointer["name"])
-    if not path.is_dir():
-        raise ValueError(f"checkpoint {path} named by {Path(directory) / LATEST} is missing")
-    return path
+def checkpoint_names(directory: str | Path) -> list[str]:
+    """The step checkpoints' folder names under ``directory``, oldest first."""
+    directory = Path(directory)
+    return sorted(p.name for p in directory.glob("step_*") if p.is_dir()) \
+        if directory.is_dir() else []
 
 
-def load_checkpoint(trainer: Any, path: str | Path) -> Path:
-    """Verify the checkpoint at ``path`` (read-only, sizes + SHA-256 of every
-    file) and load it into ``trainer``. Raises ``ValueError`` naming the first
-    file that is missing, truncated or corrupted; nothing on disk is changed."""
+def verify_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Check every file of the checkpoint at ``path`` against its
+    ``checksums.json`` (read-only; nothing is copied); return the record.
+    Raises ``ValueError`` naming the first missing, truncated or corrupted file."""
     path = Path(path)
     recorded = read_json(path / CHECKSUMS, label="checkpoint")
-    if recorded is None:
-        raise ValueError(f"checkpoint {path} has no {CHECKSUMS}: it was not written "
+    if not isinstance(recorded, dict):
+        raise ValueError(f"checkpoint {path} has no valid {CHECKSUMS}: it was not written "
                          "completely, or not by rlshape")
-    pointer = read_json(path.parent / LATEST, label="checkpoint")
-    if pointer is not None and pointer.get("name") == path.name:
+    copy_verified(path, recorded, None, label="checkpoint")
+    return recorded
+
+
+def _pointed(directory: Path) -> Path | None:
+    """The checkpoint ``latest.json`` names, or ``None`` if that file is missing,
+    unreadable, malformed or names a folder that does not exist."""
+    try:
+        pointer = read_json(directory / LATEST, label="checkpoint")
+    except ValueError:
+        return None
+    name = pointer.get("name") if isinstance(pointer, dict) else None
+    if not isinstance(name, str) or not name.startswith("step_") or "/" in name:
+        return None
+    return directory / name if (directory / name).is_dir() else None
+
+
+def latest_checkpoint(directory: str | Path) -> Path | None:
+    """The checkpoint to resume from under ``directory``: the one ``latest.json``
+    names; when that file is missing or broken, the newest ``step_*`` checkpoint
+    whose files all verify (with a warning naming it). ``None`` when there is no
+    checkpoint at all; ``ValueError`` when there are some but none verifies."""
+    directory = Path(directory)
+    if (path := _pointed(directory)) is not None:
+        return path
+    names = checkpoint_names(directory)
+    if not names:
+        return None
+    problems = []
+    for name in reversed(names):
+        try:
+            verify_checkpoint(directory / name)
+        except ValueError as err:
+            problems.append(str(err))
+            continue
+        warnings.warn(f"{directory / LATEST} is missing or broken; using the newest checkpoint "
+                      f"that verifies, {directory / name}", UserWarning, stacklevel=2)
+        return directory / name
+    raise ValueError(f"{directory} holds checkpoints ({', '.join(names)}) but none verifies:\n  "
+                     + "\n  ".join(problems))
+
+
+@contextlib.contextmanager
+def open_checkpoint(path: str | Path) -> Iterator[Path]:
+    """A verified private copy of the checkpoint at ``path``, for the ``with`` block.
+
+    Every recorded file is read once, read-only, and checked (size and SHA-256)
+    while it is copied, so what is loaded is exactly what was verified and the
+    files on disk are never written to. ``ValueError`` names the first bad file."""
+    path = Path(path)
+    recorded = read_json(path / CHECKSUMS, label="checkpoint")
+    if not isinstance(recorded, dict):
+        raise ValueError(f"checkpoint {path} has no valid {CHECKSUMS}: it was not written "
+                         "completely, or not by rlshape")
+    if (pointed := _pointed(path.parent)) is not None and pointed.name == path.name:
+        pointer = read_json(path.parent / LATEST, label="checkpoint")
         digest = hashlib.sha256((path / CHECKSUMS).read_bytes()).hexdigest()
         if digest != pointer.get("checksums_sha256"):
             raise ValueError(f"checkpoint file {path / CHECKSUMS} is corrupted: its SHA-256 "
@@ -117,8 +177,16 @@ def load_checkpoint(trainer: Any, path: str | Path) -> Path:
     with tempfile.TemporaryDirectory(prefix="rlshape-ckpt-", ignore_cleanup_errors=True) as tmp:
         copy = Path(tmp) / path.name
         copy_verified(path, recorded, copy, label="checkpoint")
+        yield copy
+
+
+def load_checkpoint(trainer: Any, path: str | Path) -> Path:
+    """Verify the checkpoint at ``path`` (read-only, sizes + SHA-256 of every
+    file) and load it into ``trainer``. Raises ``ValueError`` naming the first
+    file that is missing, truncated or corrupted; nothing on disk is changed."""
+    with open_checkpoint(path) as copy:
         trainer.load_from_file(copy)
-    return path
+    return Path(path)
 
 
 class CheckpointHook(TrainerHookBase):
@@ -136,10 +204,12 @@ class CheckpointHook(TrainerHookBase):
         every: env steps between checkpoints; ``None`` saves on signals only.
         keep: number of checkpoints kept.
         on_signal: catch SIGINT / SIGTERM (default) or leave them alone.
+        extras: ``extras(stage)`` adds files to each checkpoint before it is
+            checksummed (:func:`save_checkpoint`).
     """
 
     def __init__(self, directory: str | Path, *, every: int | None = None, keep: int = 2,
-                 on_signal: bool = True) -> None:
+                 on_signal: bool = True, extras: Callable[[Path], None] | None = None) -> None:
         if every is not None and every <= 0:
             raise ValueError(f"checkpoint.every must be a positive number of env steps, "
                              f"got {every}")
@@ -147,6 +217,7 @@ class CheckpointHook(TrainerHookBase):
         self.every = every
         self.keep = keep
         self.on_signal = on_signal
+        self.extras = extras
         self.signal_received: int | None = None
         self.last_saved: Path | None = None
         self._last_step = 0
@@ -174,7 +245,8 @@ class CheckpointHook(TrainerHookBase):
         self._previous.clear()
 
     def save(self) -> Path:
-        self.last_saved = save_checkpoint(self._trainer, self.directory, keep=self.keep)
+        self.last_saved = save_checkpoint(self._trainer, self.directory, keep=self.keep,
+                                          extras=self.extras)
         self._last_step = int(self._trainer.collected_frames)
         return self.last_saved
 
@@ -202,4 +274,5 @@ class CheckpointHook(TrainerHookBase):
         trainer.register_module(name, self)
 
 
-__all__ = ["CheckpointHook", "latest_checkpoint", "load_checkpoint", "save_checkpoint"]
+__all__ = ["CheckpointHook", "checkpoint_names", "latest_checkpoint", "load_checkpoint",
+           "open_checkpoint", "save_checkpoint", "verify_checkpoint"]
