@@ -12,7 +12,7 @@ action units, clipped to the action box) and report, per σ:
 
 σ = 0.2 is the recipes' exploration noise: a useful Φ is neither flat nor
 direction-less there. Variants: ``thesis`` (b = e⁻⁵, η = 1, no input floors, no
-smoothing, 20 % held out — the landed defaults before issue 7), ``floors`` (input
+smoothing, 20 % held out — the defaults before the gradient rule), ``floors`` (input
 std floors only), ``rlshape`` (the current defaults: floors, smoothing, automatic b),
 for the NF and GAN potentials.
 

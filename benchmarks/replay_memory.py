@@ -1,4 +1,4 @@
-"""Resident memory of a full 1M-transition PickAndPlace replay buffer with cached Φ (issue 10).
+"""Resident memory of a full 1M-transition PickAndPlace replay buffer with cached Φ.
 
 The recipes' replay path (:class:`rlshape.data.ShapingReplay`, capacity 1e6, Φ(s,a)
 of every transition cached at insertion by a frozen NF ensemble, K=2 of 4 MAF

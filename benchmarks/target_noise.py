@@ -1,4 +1,4 @@
-"""How much noise does Φ put into the shaped critic's target? (issue 7)
+"""How much noise does Φ put into the shaped critic's target?
 
 TD3's target (eq 4.6) evaluates Φ at the *smoothed* target action
 a' = π'(s') + ε, ε ~ clip(N(0, σ_TD3²), ±c_TD3). A Φ that changes a lot within

@@ -1,4 +1,4 @@
-"""Updates/s of TD3 and SAC with and without shaping, against stock TorchRL (issue 10).
+"""Updates/s of TD3 and SAC with and without shaping, against stock TorchRL.
 
 In one process, on the same fixed random batches (batch 256; with a potential the
 actor also sees 128 demo states, §4.4.2), for each observation size (PickAndPlace

@@ -28,7 +28,7 @@ ObsStats = tuple[Tensor, Tensor]  # (loc, scale) of the observations
 class Standardized(nn.Module):
     """``net(clip((x − loc) / scale, ±clip))`` with ``x`` the concatenated inputs.
 
-    The input normalisation of the thesis's original code (HER-style, DESIGN §6):
+    The input normalisation of the thesis's original code (HER-style):
     observations standardised with fixed statistics and clipped to ±5 std, so a
     centimetre matters to the network as much as the spread of the data does (raw
     gripper positions sit near 1.3 m and vary by a few cm). ``loc``/``scale`` are
@@ -190,7 +190,7 @@ def make_exploration_policy(
 ) -> TensorDictSequential:
     """Actor + Gaussian noise ``noise_std·max_a`` + uniform random actions with
     probability ``random_prob`` (the original code's exploration on Reach-2D and
-    Fetch, DESIGN §6). Deterministic evaluation bypasses both."""
+    Fetch). Deterministic evaluation bypasses both."""
     high = action_spec.space.high.abs().max().item()
     modules = [actor]
     if noise_std > 0:

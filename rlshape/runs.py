@@ -328,7 +328,7 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
                            rule=str(opts["auto_scale_rule"]),
                            gradient_target=float(opts["auto_scale_gradient"]))
             print(f"potential.scale=auto: k = {k:.3g}")
-        if cfg.get("distill"):  # opt-in (issue 10): a small MLP Φ_d ≈ Φ replaces Φ
+        if cfg.get("distill"):  # opt-in: a small MLP Φ_d ≈ Φ replaces Φ
             from rlshape.potentials import DistilledPotential
 
             potential = DistilledPotential.distill(potential, demos, seed=seed,
@@ -336,7 +336,7 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
             h = potential.history
             print(f"potential.distill: held-out RMSE {h['val_rmse'][-1]:.3g} "
                   f"(std of Φ {h['teacher_std']:.3g})")
-        if cfg.get("compute_dtype"):  # opt-in (issue 10): the frozen Φ's matmuls in bf16
+        if cfg.get("compute_dtype"):  # opt-in: the frozen Φ's matmuls in bf16
             potential.compute_dtype = str(cfg.compute_dtype)
         potential.to(device)
     return potential

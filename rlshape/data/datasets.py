@@ -1,6 +1,6 @@
 """Demonstration datasets on disk: save / load / validate, Minari import / export.
 
-A demo set is a TensorDict ``[N]`` (DESIGN.md §3) with at least ``"observation"``
+A demo set is a TensorDict ``[N]`` with at least ``"observation"``
 ``[N, obs_dim]`` and ``"action"`` ``[N, act_dim]`` (float32); the scripted experts
 also store ``("next", "observation")``, ``("next", "reward")``, ``("next",
 "is_success")``, the done flags, ``"episode"`` and ``"step"``.

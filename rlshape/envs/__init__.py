@@ -91,7 +91,7 @@ def expert_demos(
     Returns:
         A TensorDict with batch size ``[N]`` and keys ``"observation"``,
         ``"action"``, ``("next", "observation")``, ``("next", "reward")``,
-        ``("next", "is_success")``, ``"episode"`` and ``"step"`` (DESIGN.md §3).
+        ``("next", "is_success")``, ``"episode"`` and ``"step"``.
     """
     qualities = _QUALITIES.get(name, ("optimal", "suboptimal"))
     if name in _TASKS and quality not in qualities:

@@ -1,4 +1,4 @@
-"""Plans of the fused update: a network as plain batched tensor steps (issue 10).
+"""Plans of the fused update: a network as plain batched tensor steps.
 
 :class:`MLPPlan` reads a ``TensorDictModule`` over a TorchRL ``MLP`` (or an
 ``nn.Sequential``) of ``Linear`` layers, parameter-free activations and

@@ -302,10 +302,22 @@ class FusedTD3Loss(FusedTD3, TD3Loss):
     own code), same losses, metadata, parameters, targets and ``forward``.
 
     Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from rlshape.models import make_critic, make_td3_actor
+        >>> spec = Bounded(-1.0, 1.0, shape=(2,))
+        >>> actor, critic = make_td3_actor(3, spec, [32]), make_critic(3, 2, [32])
         >>> loss = FusedTD3Loss(actor_network=actor, qvalue_network=critic,
         ...                     action_spec=spec, loss_function="l2")
         >>> loss.make_value_estimator(gamma=0.95)
+        >>> batch = TensorDict({"observation": torch.randn(8, 3), "action": torch.zeros(8, 2),
+        ...     "next": {"observation": torch.randn(8, 3), "reward": -torch.ones(8, 1),
+        ...              "done": torch.zeros(8, 1, dtype=torch.bool),
+        ...              "terminated": torch.zeros(8, 1, dtype=torch.bool)}}, [8])
         >>> loss_q, _ = loss.value_loss(batch)
+        >>> loss_q.shape
+        torch.Size([])
     """
 
     def __new__(cls, *args: Any, **kwargs: Any):

@@ -35,7 +35,7 @@ OBSERVATION_SMOOTHING = 0.1  # demo stds
 
 
 class PotentialBase(TensorDictModuleBase):
-    """Common base of learned potentials Φ(s, a) (DESIGN §3).
+    """Common base of learned potentials Φ(s, a).
 
     Evaluation:
 

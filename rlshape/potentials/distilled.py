@@ -41,8 +41,19 @@ class DistilledPotential(PotentialBase):
     Use :meth:`distill` (``fit`` is ``distill`` without a teacher: refused).
 
     Examples:
-        >>> student = DistilledPotential.distill(teacher, demos, exploration_noise=0.2)
-        >>> student.history["val_rmse"][-1], student.history["teacher_std"]
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from rlshape.potentials import FlowPotential
+        >>> demos = TensorDict({"observation": torch.randn(64, 2),
+        ...                     "action": torch.rand(64, 2) * 2 - 1}, [64])
+        >>> teacher = FlowPotential(2, 2)
+        >>> _ = teacher.fit(demos, epochs=2, progress=False)
+        >>> student = DistilledPotential.distill(teacher, demos, exploration_noise=0.2,
+        ...                                      samples=300, epochs=2)
+        >>> student.potential(demos["observation"], demos["action"]).shape
+        torch.Size([64, 1])
+        >>> sorted(student.history)
+        ['epoch', 'teacher_std', 'train_mse', 'val_rmse']
     """
 
     def __init__(self, observation_dim: int, action_dim: int, *,

@@ -53,8 +53,13 @@ class EnsemblePotential(PotentialBase):
     ``k · raw``. Setting ``ensemble.scale = k`` sets every member's scale.
 
     Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from rlshape.potentials import FlowPotential
+        >>> demos = TensorDict({"observation": torch.randn(64, 2),
+        ...                     "action": torch.rand(64, 2) * 2 - 1}, [64])
         >>> ens = EnsemblePotential.fit_members(lambda: FlowPotential(2, 2), demos,
-        ...                                     num_members=2, progress=False)
+        ...                                     num_members=2, epochs=2, progress=False)
         >>> ens(demos[:4])["potential"].shape
         torch.Size([4, 1])
     """

@@ -35,7 +35,7 @@ unseeded fit peaked a median 1.37 away from the demo actions, 3.7 above k·Φ th
 With the default ``action_std_floor=0.1`` the gradient penalty (taken in the
 normalised inputs) makes Φ up to 10× steeper along an action the demos never vary
 (peg2d's y and gripper channels) than in raw units; ``action_std_floor=1.0`` keeps
-the actions in raw units, as the original code (DESIGN §6). What these options did
+the actions in raw units, as the thesis's original code. What these options did
 to TD3+Shaping(GAN) on PegInsertion-2D: ``benchmarks/results/levers/README.md``,
 "GAN potential".
 """

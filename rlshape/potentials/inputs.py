@@ -3,7 +3,7 @@
 * :func:`check_demos` — a demonstration TensorDict's ``(observation, action)``, or a
   ``ValueError`` that names the problem (missing keys, shapes, NaN/inf, empty set).
 * :class:`InputNormalizer` — demo mean/std normalisation of (s, a), clipped to
-  ``±clip`` std (as the thesis's original code did, DESIGN §6). Its statistics are
+  ``±clip`` std (as the thesis's original code did). Its statistics are
   buffers, so they travel with ``state_dict``.
 """
 from __future__ import annotations
@@ -56,7 +56,7 @@ class InputNormalizer(nn.Module):
     floors matter: a state feature that barely moves in the demos (peg2d's y, which
     sways 0.2 mm) would otherwise be measured in units of that sway, so any policy
     state a millimetre off would sit at the clip box and Φ would saturate there
-    (the thesis's original code floored σ at 0.01 for the same reason, DESIGN §6).
+    (the thesis's original code floored σ at 0.01 for the same reason).
     Clipping keeps every downstream network inside a bounded box, which is what
     makes Φ finite for any finite or infinite input (NaN stays NaN).
     """

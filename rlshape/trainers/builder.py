@@ -251,7 +251,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
     schedule = schedule_from_config(cfg.potential)  # k_t multiplier (§4.4.5)
 
     # 3. Actor and critic; BC initialisation (eq 4.13 / 4.14) runs at the Trainer's setup
-    # obs_norm: inputs standardised with the demos' state statistics (DESIGN §6)
+    # obs_norm: inputs standardised with the demos' state statistics (as the thesis's original code)
     stats = observation_stats(demos["observation"]) if section.get("obs_norm", False) else None
     if algo == "td3":
         actor = make_td3_actor(obs_dim, action_spec, section.hidden, device=device,
@@ -279,7 +279,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
     if potential is not None:
         loss = PotentialShapingLoss(base, potential=potential, scale=schedule, **kwargs)
     else:
-        loss = (FusedTD3Loss if base is TD3Loss else FusedSACLoss)(**kwargs)  # issue 10
+        loss = (FusedTD3Loss if base is TD3Loss else FusedSACLoss)(**kwargs)  # batched twin critics (fused_td3.py)
     loss.make_value_estimator(gamma=section.gamma)
     target_updater = SoftUpdate(loss, tau=section.tau)
     optim_actor = make_adam(loss.actor_network_params.values(True, True),

@@ -1,5 +1,5 @@
 # Gym-PegInsertion-2D (thesis Table 5.1 toy task, §5.5; Appendix A "toy tasks").
-# gamma 0.975 as in the original PegInsertion code (DESIGN.md §6).
+# gamma 0.975 as in the original PegInsertion code.
 name: peg2d
 kwargs: {}               # passed to rlshape.envs.make_env (e.g. {start_noise: 0.02})
 horizon: 40

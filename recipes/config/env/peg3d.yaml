@@ -1,5 +1,5 @@
 # Gym-PegInsertion (thesis Table 5.1 short-horizon task; Appendix A).
-# gamma 0.975 as in the original PegInsertion code (DESIGN.md §6).
+# gamma 0.975 as in the original PegInsertion code.
 name: peg3d
 kwargs: {}               # passed to rlshape.envs.make_env (e.g. {start_noise: 0.02})
 horizon: 40
