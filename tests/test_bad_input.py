@@ -97,6 +97,8 @@ def test_potential_fits_refuse_bad_demos(kind):
     far["action"] *= 50
     with pytest.raises(ValueError, match="'action' is (below action_low|above action_high)"):
         potential.fit(far, epochs=1, progress=False, action_low=-1.0, action_high=1.0)
+    with pytest.warns(UserWarning, match=r"demo actions reach \|a\| = .*pass action_low"):
+        cls(2, 2).fit(far, epochs=1, progress=False)  # no box given: a warning
     with pytest.raises(ValueError, match="demos is empty"):
         potential.fit(_demos()[:0], epochs=1, progress=False)
     assert not potential.is_fitted

@@ -266,6 +266,11 @@ def fit_stacked(
     obs, act = check_demos(demos, members[0].observation_dim, members[0].action_dim,
                            where=f"{cls.__name__}.fit", action_low=action_low,
                            action_high=action_high)
+    if action_low is None and action_high is None and (peak := float(act.abs().max())) > 1.0 + 1e-5:
+        warnings.warn(f"{cls.__name__}.fit: demo actions reach |a| = {peak:.3g}, outside "
+                      "[-1, 1]; pass action_low/action_high (the env's action box) to have them "
+                      "checked, or ignore this if the env's box is that wide", UserWarning,
+                      stacklevel=3)
     for m in members:
         m.normalizer.fit(obs, act)
     ref = members[0].normalizer.obs_loc
