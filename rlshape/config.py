@@ -94,6 +94,7 @@ _ALGO = {  # keys of the td3 / sac sections (each checked where the section has 
 #: one rule per config key: (check, what is allowed)
 RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "seed": count(0),
+    "threads": (lambda v: v == "auto" or (_integer(v) and v >= 1), "auto or an integer >= 1"),
     "progress": flag(), "skip_done": flag(), "resume": flag(), "overwrite": flag(),
     "diagnostics": flag(), "deterministic": flag(),
     "env.total_frames": count(1), "env.frames_per_batch": count(1),

@@ -164,6 +164,22 @@ def clear_partial_run(run_dir: str | Path) -> None:
     shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
 
 
+def apply_threads(spec: Any = "auto") -> int:
+    """Set torch's intra-op thread count for this process and return it.
+
+    ``"auto"`` (the recipes' default) is one thread: the networks here are small
+    (3×256, batch 256), and two threads on a pair of cores shared with any other
+    job spin against each other (measured on the 2-core machine: the default
+    Reach-2D recipe took 144 s with one thread beside another job, and was about
+    6× slower with torch's default of two). A number sets that many threads.
+    """
+    threads = 1 if spec in (None, "auto") else int(spec)
+    if threads < 1:
+        raise ValueError(f"threads={spec!r} must be auto or an integer >= 1")
+    torch.set_num_threads(threads)
+    return threads
+
+
 def seed_everything(seed: int, *, deterministic: bool = False) -> None:
     """Seed torch, numpy and ``random`` from ``seed``.
 
@@ -376,6 +392,6 @@ def plot_learning_curve(rows: list[dict[str, float]], path: str | Path, title: s
     plt.close(fig)
 
 
-__all__ = ["RunRecorder", "Task", "clear_partial_run", "describe_demos", "load_task_demos", "seed_everything", "finished_summary", "make_task", "plot_learning_curve", "select_device",
+__all__ = ["RunRecorder", "Task", "apply_threads", "clear_partial_run", "describe_demos", "load_task_demos", "seed_everything", "finished_summary", "make_task", "plot_learning_curve", "select_device",
            "fit_potential_from_config", "schedule_from_config", "validate_config",
            "POTENTIAL_KINDS"]

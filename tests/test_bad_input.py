@@ -220,3 +220,16 @@ def test_recipes_refuse_demos_of_another_env_or_outside_the_action_box(tmp_path)
     assert snapshot(tmp_path / "far") == before
     with pytest.raises(FileNotFoundError, match="no demo dataset"):
         build(tmp_path / "run3", f"demos.path={tmp_path / 'nowhere'}")
+
+
+def test_threads_auto_is_one_thread_and_a_bad_count_is_named():
+    from rlshape.runs import apply_threads
+
+    before = torch.get_num_threads()
+    try:
+        assert apply_threads("auto") == 1 and torch.get_num_threads() == 1
+        assert apply_threads(2) == 2 and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+    with pytest.raises(ValueError, match="threads=0 must be auto or an integer >= 1"):
+        validate_config(compose("threads=0"))

@@ -7,6 +7,7 @@ defaults:
 
 seed: 0
 device: auto
+threads: auto            # torch threads per process; auto = 1 (small networks: faster on a shared machine, see README)
 progress: true
 resume: false            # true: continue the run in hydra.run.dir from its latest checkpoint (same command)
 overwrite: false         # true: delete the run in hydra.run.dir (checkpoints, metrics, summary) and start over

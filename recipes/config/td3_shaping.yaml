@@ -9,6 +9,7 @@ defaults:
 method_name: shaping_nf   # set by the method group
 seed: 0
 device: auto             # auto = CUDA when present
+threads: auto            # torch threads per process; auto = 1 (small networks: faster on a shared machine, see README)
 progress: true
 skip_done: false         # true: a run folder that already has summary.json is not rerun (harness resume)
 diagnostics: true        # log ∇Q̃, ∇Φ at π(s) and the drift from the demos (diag/* in metrics.csv)

@@ -14,7 +14,7 @@ also store ``("next", "observation")``, ``("next", "reward")``, ``("next",
   truncated or corrupted files: :mod:`rlshape.data.integrity`) and validates it
   (optionally against an env's observation/action sizes and action bounds).
 * :func:`export_minari` / :func:`import_minari` (in :mod:`rlshape.data.minari_io`,
-  also reachable from here) convert to and from a Minari dataset (``minari``
+  re-exported here) convert to and from a Minari dataset (``minari``
   package, hdf5 backend: ``pip install 'minari[hdf5]'``).
 """
 from __future__ import annotations
@@ -30,6 +30,7 @@ from typing import Any
 from tensordict import TensorDictBase
 
 from rlshape.data.integrity import load_memmap_verified, read_json, record_files
+from rlshape.data.minari_io import export_minari, import_minari
 from rlshape.data.validation import REQUIRED_KEYS, _as_bound, _Bound, _key_name, validate_demos
 
 FORMAT_NAME = "rlshape-demos"
@@ -152,20 +153,6 @@ def load_demos(
              "action_low": action_low, "action_high": action_high}
     checks.update({k: v for k, v in given.items() if v is not None})
     return validate_demos(demos, **checks)
-
-
-# ---------------------------------------------------------------------------
-# Minari
-# ---------------------------------------------------------------------------
-
-def __getattr__(name: str):
-    """``export_minari`` / ``import_minari`` live in :mod:`rlshape.data.minari_io`
-    (which imports this module); they resolve there lazily, without an import cycle."""
-    if name in ("export_minari", "import_minari"):
-        from rlshape.data import minari_io
-
-        return getattr(minari_io, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = ["is_demo_dataset", "save_demos", "load_demos", "validate_demos", "export_minari", "import_minari"]

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from rlshape.data.datasets import _Bound, _as_bound, validate_demos
+from rlshape.data.validation import _Bound, _as_bound, validate_demos
 
 
 def _require_minari():

@@ -44,6 +44,7 @@ from rlshape.objectives.proposals import ProposalPolicy, ReferenceProposal
 from rlshape.optim import make_adam
 from rlshape.runs import (
     RunRecorder,
+    apply_threads,
     fit_potential_from_config,
     make_task,
     schedule_from_config,
@@ -217,6 +218,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
     of the checkpoint to resume (its potential is loaded instead of fitted)."""
     algo = "td3" if "td3" in cfg else "sac"
     section = cfg[algo]
+    apply_threads(cfg.get("threads", "auto"))
     device = select_device(cfg.device)
     seed_everything(cfg.seed, deterministic=bool(cfg.get("deterministic", False)))
 
