@@ -31,6 +31,10 @@ AUTO_SCALE_DEFAULTS: dict[str, Any] = {"auto_scale_rule": "gradient",
                                        "auto_scale_gradient": 1.0, "auto_scale_target": 0.2}
 
 
+#: TorchRL logger names the recipes accept in ``logger.backends``
+LOGGER_BACKENDS: tuple[str, ...] = ("csv", "tensorboard", "wandb", "mlflow")
+
+
 def _number(value: Any) -> bool:
     return (isinstance(value, (int, float)) and not isinstance(value, bool)
             and math.isfinite(value))
@@ -178,6 +182,17 @@ def range_problems(cfg: Any) -> list[str]:
     present, start = _lookup(cfg, "potential.decay_start")
     if present and start is not None and _lookup(cfg, "potential.decay_window")[1] is None:
         problems.append("potential.decay_start needs potential.decay_window (env steps to 0)")
+    total, batch = _lookup(cfg, "env.total_frames")[1], _lookup(cfg, "env.frames_per_batch")[1]
+    if _integer(total) and _integer(batch) and 1 <= total < batch:
+        problems.append(f"env.total_frames={total} must be at least one collected batch "
+                        f"(env.frames_per_batch={batch})")
+    present, backends = _lookup(cfg, "logger.backends")
+    if present and backends != "auto":
+        names = [backends] if isinstance(backends, str) else list(backends or [])
+        unknown = [b for b in names if b not in LOGGER_BACKENDS]
+        if unknown or not names:
+            problems.append(f"logger.backends={_show(backends)} must be auto or a list of "
+                            f"{', '.join(LOGGER_BACKENDS)}")
     if _lookup(cfg, "resume")[1] is True and _lookup(cfg, "overwrite")[1] is True:
         problems.append("resume=true and overwrite=true contradict each other: resume "
                         "continues the run's checkpoint, overwrite deletes it")

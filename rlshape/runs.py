@@ -275,7 +275,11 @@ def make_task(cfg: Any, device: torch.device) -> Task:
     with a different seed) and the demos of ``cfg.demos`` (:func:`load_task_demos`)."""
     from rlshape.envs import make_env
 
-    env = make_env(cfg.env.name, **cfg.env.kwargs)
+    try:
+        env = make_env(cfg.env.name, **cfg.env.kwargs)
+    except TypeError as err:  # an argument the task does not take
+        raise ValueError(f"env.kwargs={dict(cfg.env.kwargs)} refused by {cfg.env.name}: "
+                         f"{err}") from err
     env.set_seed(cfg.seed)
     eval_env = make_env(cfg.env.name, **cfg.env.kwargs)
     eval_env.set_seed(cfg.seed + 10_000)

@@ -37,6 +37,8 @@ from rlshape.config import validate_config
     ("progress=maybe", "progress='maybe' must be true or false"),
     ("device=tpu", "device='tpu'"),
     ("potential.decay_start=100", "potential.decay_start needs potential.decay_window"),
+    ("env.total_frames=100", "env.total_frames=100 must be at least one collected batch"),
+    ("logger.backends=[foo]", "logger.backends=['foo'] must be auto or a list of csv"),
 ])
 def test_td3_recipe_values_out_of_range_are_named(override, message):
     with pytest.raises(ValueError) as err:
@@ -233,3 +235,22 @@ def test_threads_auto_is_one_thread_and_a_bad_count_is_named():
         torch.set_num_threads(before)
     with pytest.raises(ValueError, match="threads=0 must be auto or an integer >= 1"):
         validate_config(compose("threads=0"))
+
+
+def test_env_kwargs_the_task_does_not_take_are_named(tmp_path):
+    with pytest.raises(ValueError, match=r"env.kwargs=\{'colour': 1\} refused by reach2d"):
+        build(tmp_path / "run", "+env.kwargs.colour=1")
+
+
+def test_recipes_train_from_a_minari_dataset(tmp_path):
+    pytest.importorskip("minari")
+    from rlshape.data import export_minari
+    from rlshape.envs import expert_demos
+
+    demos = expert_demos("reach2d", 2, seed=3)
+    export_minari(demos, "rlshape/reach2d/mine-v0", root=tmp_path / "minari")
+    run = build(tmp_path / "run", f"demos.minari={tmp_path / 'minari' / 'rlshape' / 'reach2d' / 'mine-v0'}")
+    assert run.demo_source["source"] == "minari" and run.demo_source["pairs"] == demos.shape[0]
+    assert run.demo_source["episodes"] == 2
+    with pytest.raises(ValueError, match="give one source"):
+        build(tmp_path / "run2", f"demos.minari={tmp_path}", f"demos.path={tmp_path}")
