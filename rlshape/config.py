@@ -88,7 +88,8 @@ _ALGO = {  # keys of the td3 / sac sections (each checked where the section has 
     "tau": interval(0, 1, open_low=True),
     "batch_size": count(1), "demo_batch_size": count(0), "buffer_size": count(1),
     "nstep_buffer_size": count(1), "policy_delay": count(1), "critic_warmup": count(0),
-    "actor_lr": positive(), "critic_lr": positive(), "alpha_lr": positive(),
+    "actor_lr": (lambda v: v == "auto" or (_number(v) and v > 0), "a number > 0 or auto"),
+    "critic_lr": positive(), "alpha_lr": positive(),
     "alpha_init": positive(), "policy_noise": at_least_zero(), "noise_clip": at_least_zero(),
     "exploration_noise": at_least_zero(), "random_action_prob": interval(0, 1),
     "bc_lambda": optional(at_least_zero()), "q_filter": flag(), "fixed_alpha": flag(),
@@ -210,7 +211,7 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     a potential (the valid names are listed); ``1 <= nstep <= env.horizon``; the
     demo batch of the actor update (used with a potential or ``td3.bc_lambda``)
     is not above ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in
-    ``[0, 1)``; ``td3.target_update`` is ``epoch`` or ``step``;
+    ``[0, 1)``; ``td3.target_update`` is ``epoch``, ``step`` or ``auto``;
     ``potential.auto_scale_rule`` is ``drop`` or ``gradient`` and
     ``auto_scale_gradient`` > 0; ``bc.only`` and ``td3.proposal=bc`` have BC
     epochs; ``td3.critic_init``, ``return_bound`` and ``proposal_rule`` are
@@ -251,8 +252,9 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     if fraction is not None and not (_number(fraction) and 0.0 <= fraction < 1.0):
         problems.append(f"{algo}.demo_critic_fraction={fraction} must be in [0, 1)")
     target_update = section.get("target_update")
-    if target_update is not None and target_update not in ("epoch", "step"):
-        problems.append(f"{algo}.target_update={target_update!r} must be 'epoch' or 'step'")
+    if target_update is not None and target_update not in ("epoch", "step", "auto"):
+        problems.append(f"{algo}.target_update={target_update!r} must be 'epoch', 'step' or "
+                        "'auto'")
     bc = cfg.get("bc")
     init = section.get("critic_init", "default")
     if init not in ("auto", "default", "pessimistic"):

@@ -18,7 +18,7 @@ from torchrl.objectives import TD3Loss
 
 from rlshape.objectives import FusedTD3Loss, PotentialShapingLoss, ProposalPolicy, ReferenceProposal
 from rlshape.runs import validate_config
-from rlshape.trainers.builder import critic_start, use_proposal, use_return_bound
+from rlshape.trainers.options import critic_start, use_proposal, use_return_bound
 from rlshape.trainers.hooks import ReferenceProposalHook
 
 from helpers import linear_potential
@@ -306,3 +306,34 @@ def test_reference_presets_bundle_the_measured_options(kind):
     assert cfg.td3.actor_lr == pytest.approx(1e-4) and cfg.td3.target_update == "step"
     assert not use_return_bound(cfg)
     validate_config(cfg, 1000)
+
+
+def test_auto_companions_follow_the_reference_proposal():
+    from rlshape.trainers.options import (REFERENCE_ACTOR_LR, THESIS_ACTOR_LR,
+                                          actor_learning_rate, target_update_mode)
+
+    def cfg(**kw):
+        c = _cfg(**kw)
+        c.td3.actor_lr, c.td3.target_update = "auto", "auto"
+        return c
+
+    shaped = cfg()
+    assert actor_learning_rate(shaped, shaped.td3) == REFERENCE_ACTOR_LR == 1e-4
+    assert target_update_mode(shaped, shaped.td3) == "step"
+    assert critic_start(shaped, shaped.td3) == pytest.approx(-1 / (1 - 0.95))
+    for base in (cfg(proposal="none"), cfg(kind="none"), cfg(bc_epochs=0),
+                 cfg(kind="none", bc_lambda=1e-4)):  # the thesis's TD3 and the baselines
+        assert actor_learning_rate(base, base.td3) == THESIS_ACTOR_LR == 1e-3
+        assert target_update_mode(base, base.td3) == "epoch"
+        assert critic_start(base, base.td3) is None
+    explicit = cfg()
+    explicit.td3.actor_lr, explicit.td3.target_update = 3e-4, "epoch"
+    assert actor_learning_rate(explicit, explicit.td3) == 3e-4
+    assert target_update_mode(explicit, explicit.td3) == "epoch"
+    validate_config(shaped, 100)
+    bad = cfg()
+    bad.td3.actor_lr, bad.td3.target_update = -1, "sometimes"
+    with pytest.raises(ValueError) as err:
+        validate_config(bad, 100)
+    assert "td3.actor_lr=-1 must be a number > 0 or auto" in str(err.value)
+    assert "td3.target_update='sometimes' must be 'epoch', 'step' or 'auto'" in str(err.value)

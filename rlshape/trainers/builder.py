@@ -52,6 +52,8 @@ from rlshape.runs import (
     select_device,
     validate_config,
 )
+from rlshape.trainers.options import (actor_learning_rate, critic_start, target_update_mode,
+                                      use_proposal, use_return_bound)
 from rlshape.trainers.checkpoint import CheckpointHook, latest_checkpoint, open_checkpoint
 from rlshape.trainers.run_folder import (POTENTIAL_FILE, checkpoint_extras, prepare_run_folder,
                                          restore_potential)
@@ -142,42 +144,6 @@ def _trainer(cfg: Any, collector: Collector, loss: Any, stepper: Any) -> Trainer
                        optimization_stepper=stepper, logger=None,
                        progress_bar=bool(cfg.progress), seed=None, checkpoint=Checkpoint(),
                        auto_log_optim_steps=False)
-
-
-def _shaped_from_bc(cfg: Any) -> bool:
-    """A TD3 run with a potential, BC pre-training and no TD3+BC(λ) term: the runs
-    on which the ``auto`` options below are on."""
-    return ("td3" in cfg and cfg.potential.kind not in (None, "none") and cfg.bc.epochs > 0
-            and cfg.td3.get("bc_lambda") is None and not cfg.bc.get("only", False))
-
-
-def use_proposal(cfg: Any) -> bool:
-    """Whether a TD3 recipe config uses the BC actor as an action proposal
-    (:mod:`rlshape.objectives.proposals`): ``td3.proposal=bc``, or ``auto`` on a
-    shaped, BC-initialised run."""
-    if "td3" not in cfg:
-        return False
-    choice = cfg.td3.get("proposal", "none")
-    return _shaped_from_bc(cfg) if choice == "auto" else choice == "bc"
-
-
-def use_return_bound(cfg: Any) -> bool:
-    """Whether the TD3 critic target is raised to the demos' discounted returns
-    (:mod:`rlshape.data.returns`): ``td3.return_bound=demos``, or ``auto`` on a
-    shaped, BC-initialised run; needs demo transitions in the critic batches."""
-    if "td3" not in cfg or not cfg.td3.get("demo_critic_fraction"):
-        return False
-    choice = cfg.td3.get("return_bound", "none")
-    return _shaped_from_bc(cfg) if choice == "auto" else choice == "demos"
-
-
-def critic_start(cfg: Any, section: Any) -> float | None:
-    """The critic's initial output (``td3.critic_init``): the pessimistic
-    ``−1/(1−γ)`` for ``pessimistic`` (or ``auto`` on a shaped, BC-initialised
-    run), else ``None`` (PyTorch's init)."""
-    choice = section.get("critic_init", "default")
-    on = _shaped_from_bc(cfg) if choice == "auto" else choice == "pessimistic"
-    return pessimistic_value(section.gamma) if on else None
 
 
 def make_shaping_trainer(cfg: Any, run_dir: str | Path, *, exp_name: str | None = None
@@ -285,7 +251,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
     loss.make_value_estimator(gamma=section.gamma)
     target_updater = SoftUpdate(loss, tau=section.tau)
     optim_actor = make_adam(loss.actor_network_params.values(True, True),
-                            lr=section.actor_lr)
+                            lr=actor_learning_rate(cfg, section))
     optim_critic = make_adam(loss.qvalue_network_params.values(True, True),
                              lr=section.critic_lr)
 
@@ -336,7 +302,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
         stepper = ShapingTD3Stepper(
             loss, optim_actor, optim_critic, policy_delay=section.policy_delay,
             critic_warmup=section.critic_warmup, actor_objective=objective,
-            target_updater=target_updater if section.target_update == "step" else None)
+            target_updater=target_updater if target_update_mode(cfg, section) == "step" else None)
     else:
         optim_alpha = None if section.fixed_alpha else torch.optim.Adam([loss.log_alpha],
                                                                          lr=section.alpha_lr)
@@ -379,7 +345,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
                           max_steps=cfg.env.horizon),
         every=cfg.env.eval_every, total_frames=cfg.env.total_frames, extra=extra_columns)
     evaluation.register(trainer)
-    if algo == "td3" and section.target_update == "epoch":  # Algorithm 2 lines 20-22
+    if algo == "td3" and target_update_mode(cfg, section) == "epoch":  # Algorithm 2 l.20-22
         TargetUpdateHook(target_updater).register(trainer)
     ShapingReplayHook(replay, clear_nstep=bool(section.get("nstep_clear", False)),
                       device=device).register(trainer)
