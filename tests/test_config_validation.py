@@ -49,7 +49,7 @@ def test_consistent_config_passes(algo):
     ("sac", {"sac": {"demo_batch_size": -1}}, "sac.demo_batch_size=-1"),
     ("td3", {"td3": {"demo_critic_fraction": 1.0}}, "td3.demo_critic_fraction=1.0 must be in [0, 1)"),
     ("td3", {"td3": {"demo_critic_fraction": -0.1}}, "td3.demo_critic_fraction=-0.1"),
-    ("td3", {"td3": {"target_update": "cycle"}}, "td3.target_update='cycle' must be 'epoch' or 'step'"),
+    ("td3", {"td3": {"target_update": "cycle"}}, "td3.target_update='cycle' must be 'epoch', 'step' or 'auto'"),
     ("td3", {"bc": {"only": True, "epochs": 0}}, "bc.only=true needs bc.epochs > 0"),
     ("td3", {"potential": {"auto_scale_rule": "slope"}},
      "potential.auto_scale_rule='slope' must be 'drop' or 'gradient'"),
