@@ -42,11 +42,11 @@ from rlshape.objectives import (
 )
 from rlshape.objectives.proposals import ProposalPolicy, ReferenceProposal
 from rlshape.optim import make_adam
+from rlshape.tasks import make_task
 from rlshape.runs import (
     RunRecorder,
     apply_threads,
     fit_potential_from_config,
-    make_task,
     schedule_from_config,
     seed_everything,
     select_device,
