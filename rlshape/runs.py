@@ -154,6 +154,10 @@ def finished_summary(run_dir: str | Path) -> dict[str, Any] | None:
         return None
 
 
+#: what a run writes into its folder before it finishes (``summary.json`` comes last)
+PARTIAL_OUTPUTS: tuple[str, ...] = ("metrics.csv", "learning_curve.png", "actor.pt", "logs")
+
+
 def clear_partial_run(run_dir: str | Path) -> None:
     """Remove what an interrupted run left in ``run_dir`` (``metrics.csv``, its
     logs, the curve, the actor and its checkpoints), so a restarted run starts clean. A finished
@@ -161,10 +165,12 @@ def clear_partial_run(run_dir: str | Path) -> None:
     run_dir = Path(run_dir)
     if (run_dir / "summary.json").exists():
         return
-    for name in ("metrics.csv", "learning_curve.png", "actor.pt", "summary.json.tmp"):
-        (run_dir / name).unlink(missing_ok=True)
-    shutil.rmtree(run_dir / "logs", ignore_errors=True)
-    shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+    for name in (*PARTIAL_OUTPUTS, "summary.json.tmp", "checkpoints"):
+        path = run_dir / name
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
 
 
 def apply_threads(spec: Any = "auto") -> int:

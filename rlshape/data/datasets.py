@@ -31,7 +31,7 @@ from tensordict import TensorDictBase
 
 from rlshape.data.integrity import load_memmap_verified, read_json, record_files
 from rlshape.data.minari_io import export_minari, import_minari
-from rlshape.data.validation import REQUIRED_KEYS, _as_bound, _Bound, _key_name, validate_demos
+from rlshape.data.validation import _Bound, _key_name, validate_demos
 
 FORMAT_NAME = "rlshape-demos"
 FORMAT_VERSION = 1

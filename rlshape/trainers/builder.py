@@ -212,8 +212,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
                                           progress=cfg.progress, device=device,
                                           fit=not resumed_potential, **extra)
     if resumed_potential and potential is not None:
-        restore_potential(potential, restored)
-        potential.to(device)
+        restore_potential(potential, restored)  # into the weights already on `device`
         print(f"potential: restored from {restored.name} (k = {float(potential.scale):.3g}), "
               "not refitted")
     schedule = schedule_from_config(cfg.potential)  # k_t multiplier (§4.4.5)

@@ -91,7 +91,7 @@ def save_checkpoint(trainer: Any, directory: str | Path, *, keep: int = 2,
     digest = hashlib.sha256((final / CHECKSUMS).read_bytes()).hexdigest()
     _atomic_write_json(directory / LATEST, {"name": name, "step": step,
                                             "checksums_sha256": digest})
-    names = sorted(p.name for p in directory.glob("step_*") if p.is_dir())
+    names = checkpoint_names(directory)
     for old in names[:-keep] if keep > 0 else []:
         if old != name:
             shutil.rmtree(directory / old, ignore_errors=True)
@@ -105,22 +105,28 @@ def checkpoint_names(directory: str | Path) -> list[str]:
         if directory.is_dir() else []
 
 
+def _recorded(path: Path) -> dict[str, Any]:
+    """The checkpoint's ``checksums.json`` record; ``ValueError`` if there is none."""
+    recorded = read_json(path / CHECKSUMS, label="checkpoint")
+    if not isinstance(recorded, dict):
+        raise ValueError(f"checkpoint {path} has no valid {CHECKSUMS}: it was not written "
+                         "completely, or not by rlshape")
+    return recorded
+
+
 def verify_checkpoint(path: str | Path) -> dict[str, Any]:
     """Check every file of the checkpoint at ``path`` against its
     ``checksums.json`` (read-only; nothing is copied); return the record.
     Raises ``ValueError`` naming the first missing, truncated or corrupted file."""
     path = Path(path)
-    recorded = read_json(path / CHECKSUMS, label="checkpoint")
-    if not isinstance(recorded, dict):
-        raise ValueError(f"checkpoint {path} has no valid {CHECKSUMS}: it was not written "
-                         "completely, or not by rlshape")
+    recorded = _recorded(path)
     copy_verified(path, recorded, None, label="checkpoint")
     return recorded
 
 
-def _pointed(directory: Path) -> Path | None:
-    """The checkpoint ``latest.json`` names, or ``None`` if that file is missing,
-    unreadable, malformed or names a folder that does not exist."""
+def _pointer(directory: Path) -> tuple[Path, dict[str, Any]] | None:
+    """The checkpoint ``latest.json`` names and that file's content, or ``None`` if
+    it is missing, unreadable, malformed or names a folder that does not exist."""
     try:
         pointer = read_json(directory / LATEST, label="checkpoint")
     except ValueError:
@@ -128,7 +134,7 @@ def _pointed(directory: Path) -> Path | None:
     name = pointer.get("name") if isinstance(pointer, dict) else None
     if not isinstance(name, str) or not name.startswith("step_") or "/" in name:
         return None
-    return directory / name if (directory / name).is_dir() else None
+    return (directory / name, pointer) if (directory / name).is_dir() else None
 
 
 def latest_checkpoint(directory: str | Path) -> Path | None:
@@ -137,8 +143,8 @@ def latest_checkpoint(directory: str | Path) -> Path | None:
     whose files all verify (with a warning naming it). ``None`` when there is no
     checkpoint at all; ``ValueError`` when there are some but none verifies."""
     directory = Path(directory)
-    if (path := _pointed(directory)) is not None:
-        return path
+    if (named := _pointer(directory)) is not None:
+        return named[0]
     names = checkpoint_names(directory)
     if not names:
         return None
@@ -164,12 +170,9 @@ def open_checkpoint(path: str | Path) -> Iterator[Path]:
     while it is copied, so what is loaded is exactly what was verified and the
     files on disk are never written to. ``ValueError`` names the first bad file."""
     path = Path(path)
-    recorded = read_json(path / CHECKSUMS, label="checkpoint")
-    if not isinstance(recorded, dict):
-        raise ValueError(f"checkpoint {path} has no valid {CHECKSUMS}: it was not written "
-                         "completely, or not by rlshape")
-    if (pointed := _pointed(path.parent)) is not None and pointed.name == path.name:
-        pointer = read_json(path.parent / LATEST, label="checkpoint")
+    recorded = _recorded(path)
+    if (named := _pointer(path.parent)) is not None and named[0].name == path.name:
+        pointer = named[1]
         digest = hashlib.sha256((path / CHECKSUMS).read_bytes()).hexdigest()
         if digest != pointer.get("checksums_sha256"):
             raise ValueError(f"checkpoint file {path / CHECKSUMS} is corrupted: its SHA-256 "

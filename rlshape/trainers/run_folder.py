@@ -26,14 +26,13 @@ command and never refits the potential.
 from __future__ import annotations
 
 import json
-import shutil
 import warnings
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from rlshape.runs import clear_partial_run
+from rlshape.runs import PARTIAL_OUTPUTS, clear_partial_run
 from rlshape.trainers.checkpoint import LATEST, checkpoint_names, latest_checkpoint
 
 RUN_CONFIG = "run_config.json"
@@ -43,7 +42,6 @@ RUN_CONTROL_KEYS: tuple[str, ...] = (
     "resume", "overwrite", "skip_done", "progress", "checkpoint", "logger", "device",
     "diagnostics", "deterministic", "threads", "env.total_frames",
 )
-_OUTPUTS = ("metrics.csv", "actor.pt", "learning_curve.png", "logs")
 
 
 class RunFolderError(RuntimeError):
@@ -125,7 +123,7 @@ def prepare_run_folder(run_dir: str | Path, config: dict[str, Any]) -> Path | No
         return path
     if resume:
         print(f"resume=true: no checkpoint in {ckpt_dir}, starting fresh")
-    left = [name for name in _OUTPUTS if (run_dir / name).exists()]
+    left = [name for name in PARTIAL_OUTPUTS if (run_dir / name).exists()]
     if left and not config.get("skip_done"):
         raise RunFolderError(
             f"{run_dir} holds the outputs of an unfinished run without a checkpoint "
