@@ -213,6 +213,12 @@ def test_fused_potential_follows_weight_changes_and_trainable_members():
     ref = torch.stack([m.potential(obs, act) for m in ens.members]).mean(0)
     assert not torch.allclose(before, after)
     torch.testing.assert_close(after, ref, rtol=1e-5, atol=1e-5)
+    layer = ens.members[1].flow.transform.transforms[1].hyper[0]
+    layer.weight = nn.Parameter(layer.weight.detach() * 0.5, requires_grad=False)  # replaced
+    replaced = ens.potential(obs, act)
+    ref = torch.stack([m.potential(obs, act) for m in ens.members]).mean(0)
+    assert not torch.allclose(after, replaced)
+    torch.testing.assert_close(replaced, ref, rtol=1e-5, atol=1e-5)
     ens.members[0].requires_grad_(True)  # trainable: never through a detached copy
     out = ens.potential(obs, act)
     assert out.requires_grad

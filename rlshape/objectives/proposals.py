@@ -1,6 +1,6 @@
 """Action proposals from a frozen reference policy (IBRL, Hu et al. 2023): an
-option beyond the thesis (recipe key ``td3.proposal``, off by default; on in the
-``shaping_nf_ref`` / ``shaping_gan_ref`` presets).
+option beyond the thesis (recipe key ``td3.proposal``: ``auto``, the TD3 recipe's
+default, turns it on for shaped, BC-initialised runs; ``none`` is the thesis's TD3).
 
 Why. A BC-initialised actor is competent before RL starts, but its first updates
 follow a critic that has not learned anything yet: within a few hundred updates
@@ -35,7 +35,7 @@ from __future__ import annotations
 import copy
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 
@@ -75,8 +75,6 @@ class ReferenceProposal(torch.nn.Module):
 
     @torch.no_grad()
     def forward(self, observation: Tensor) -> Tensor:
-        from tensordict import TensorDict
-
         td = TensorDict({self.in_key: observation}, observation.shape[:-1])
         return self.reference(td).get(self.action_key)
 
@@ -121,12 +119,33 @@ class ProposalPolicy(TensorDictModuleBase):
     def reset_share(self) -> None:
         self._chosen, self._seen = 0, 0
 
+    def _plain_actions(self, obs: Tensor) -> tuple[Tensor, Tensor] | None:
+        """π(s) and π_ref(s) through the loss's fused actor plan on plain tensors (one
+        addmm per layer, no TensorDict per module: at one state per call that
+        overhead cost more than the layers), with this actor's and the reference's
+        own current weights; ``None`` where the plan does not apply."""
+        plan = self._loss.fused_plan() if hasattr(self._loss, "fused_plan") else None
+        if plan is None or plan[0].in_key != self.proposal.in_key:
+            return None
+        params = TensorDict.from_module(self.actor)
+        if "_plain_ok" not in self.__dict__:  # the plan reads the loss's actor's names
+            names = set(self._loss.actor_network_params.keys(True, True))
+            self.__dict__["_plain_ok"] = set(params.keys(True, True)) == names
+        if not self.__dict__["_plain_ok"]:
+            return None
+        ref_params = TensorDict.from_module(self.proposal.reference)
+        return plan[0](params, obs), plan[0](ref_params, obs)
+
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         action_key = self.out_keys[0]
         obs = tensordict.get(self.proposal.in_key)
-        rl = self.actor(tensordict.select(*self.in_keys).clone()).get(action_key)
-        ref = self.proposal(obs)
+        plain = self._plain_actions(obs)
+        if plain is not None:
+            rl, ref = plain
+        else:
+            rl = self.actor(tensordict.select(*self.in_keys).clone()).get(action_key)
+            ref = self.proposal(obs)
         values = self._loss.action_values(tensordict.select(*self.in_keys), [rl, ref],
                                           copies=True)  # [2, copies, *B]
         if self.rule == "greedy":

@@ -92,6 +92,9 @@ class FusedPotential:
         self.members = list(members)
         self.kind = kind
         self.compute_dtype = compute_dtype
+        # the members' submodules, listed once: walking ``parameters()`` on every call
+        # cost more than the evaluation itself at the acting batch sizes (one state)
+        self._modules = [mod for m in self.members for mod in m.modules()]
         self._key: tuple | None = None
         self._refresh()
 
@@ -120,7 +123,15 @@ class FusedPotential:
         return fused if fused._probe() else None
 
     def _tensors(self) -> list[Tensor]:
-        return [t for m in self.members for t in (*m.parameters(), *m.buffers())]
+        """Every parameter and buffer of the members, read from the submodules' own
+        dicts: a replaced or updated tensor changes :meth:`_version`."""
+        return [t for mod in self._modules for d in (mod._parameters, mod._buffers)
+                for t in d.values() if t is not None]
+
+    def trainable(self) -> bool:
+        """Whether any member's parameter requires grad (then it must not be fused)."""
+        return any(t.requires_grad for mod in self._modules for t in mod._parameters.values()
+                   if t is not None)
 
     def _version(self) -> tuple:
         return tuple((id(t), t._version) for t in self._tensors())
@@ -223,15 +234,18 @@ def fused_raw(owner: nn.Module, members: Sequence[nn.Module], observation: Tenso
     :class:`FusedPotential`, or ``None`` (unfitted, trainable, or not fusable
     members: the caller evaluates them one by one). The evaluator is cached on
     ``owner``; a failed build is remembered until the members' tensors change."""
-    if not all(getattr(m, "is_fitted", False) for m in members) or any(
-        p.requires_grad for m in members for p in m.parameters()
-    ):
+    if not all(getattr(m, "is_fitted", False) for m in members):
         return None
     dtype = getattr(owner, "compute_dtype", None)
     cache = owner.__dict__.get("_fused_cache")
     if cache is None or cache[2] != dtype or (
             cache[0] is not None and cache[0].members != list(members)):
         cache = None
+    if cache is not None and cache[0] is not None:
+        if cache[0].trainable():
+            return None
+    elif any(p.requires_grad for m in members for p in m.parameters()):
+        return None
     if cache is not None and cache[0] is None and cache[1] != _versions(members):
         cache = None
     if cache is None:
