@@ -46,6 +46,8 @@ METHOD_LABELS = {
     "shaping_gan": "TD3+Shaping(GAN)",
     "shaping_nf_ref": "TD3+Shaping(NF)+BC reference",
     "shaping_gan_ref": "TD3+Shaping(GAN)+BC reference",
+    "shaping_nf_thesis": "TD3+Shaping(NF), Algorithm 2",
+    "shaping_gan_thesis": "TD3+Shaping(GAN), Algorithm 2",
 }
 METHOD_COLORS = {"td3": "tab:blue", "bc": "tab:orange", "td3_bc_init": "tab:cyan",
                  "td3_bc_1e-1": "tab:purple", "td3_bc_1e-3": "tab:pink",

@@ -258,17 +258,27 @@ def test_recipe_critic_init_and_return_bound_choice():
         validate_config(_cfg(bound="mc"), 100)
 
 
-def test_shipped_recipe_config_keeps_the_thesis_td3_unless_asked():
+def test_shipped_recipe_config_uses_the_reference_and_keeps_the_thesis_one_override_away():
+    from rlshape.trainers.options import actor_learning_rate, target_update_mode
     from test_trainers import compose
 
-    cfg = compose()
-    assert not use_proposal(cfg) and critic_start(cfg, cfg.td3) is None
-    assert not use_return_bound(cfg)
-    on = compose("td3.proposal=auto", "td3.critic_init=auto", "td3.return_bound=auto")
-    assert use_proposal(on) and use_return_bound(on)
-    assert critic_start(on, on.td3) == pytest.approx(-1.0 / (1.0 - on.td3.gamma))
-    baseline = compose("method=td3_bc_1e-4", "td3.proposal=auto", "td3.critic_init=auto")
-    assert not use_proposal(baseline) and critic_start(baseline, baseline.td3) is None
+    cfg = compose()  # the default: shaped NF potential on a BC-initialised actor
+    assert use_proposal(cfg) and cfg.td3.proposal_rule == "confident"
+    assert critic_start(cfg, cfg.td3) == pytest.approx(-1.0 / (1.0 - cfg.td3.gamma))
+    assert actor_learning_rate(cfg, cfg.td3) == pytest.approx(1e-4)
+    assert target_update_mode(cfg, cfg.td3) == "step"
+    assert not use_return_bound(cfg)  # measured not to help: stays opt-in
+    for thesis in (compose("td3.proposal=none"), compose("method=shaping_nf_thesis"),
+                   compose("method=shaping_gan_thesis")):  # Algorithm 2 / Appendix A
+        assert not use_proposal(thesis) and critic_start(thesis, thesis.td3) is None
+        assert actor_learning_rate(thesis, thesis.td3) == pytest.approx(1e-3)
+        assert target_update_mode(thesis, thesis.td3) == "epoch"
+    for method in ("td3", "td3_bc_init", "td3_bc_1e-4", "td3_bc_qfilter", "bc"):
+        baseline = compose(f"method={method}")  # the baselines never get the reference
+        assert not use_proposal(baseline) and critic_start(baseline, baseline.td3) is None
+        assert actor_learning_rate(baseline, baseline.td3) == pytest.approx(1e-3)
+    on = compose("td3.return_bound=auto")
+    assert use_return_bound(on)
 
 
 def test_recipe_with_the_options_trains_checkpoints_and_resumes_its_reference(tmp_path):
@@ -337,3 +347,32 @@ def test_auto_companions_follow_the_reference_proposal():
         validate_config(bad, 100)
     assert "td3.actor_lr=-1 must be a number > 0 or auto" in str(err.value)
     assert "td3.target_update='sometimes' must be 'epoch', 'step' or 'auto'" in str(err.value)
+
+
+def test_acting_on_plain_tensors_matches_the_modules(tmp_path):
+    """The policy computes π(s) and π_ref(s) through the loss's actor plan (plain
+    tensors); it gives the modules' actions and follows the actor's weight updates."""
+    from test_trainers import build
+
+    run = build(tmp_path)
+    policy = run.policy
+    obs = torch.randn(5, 2)
+    td = TensorDict({"observation": obs}, [5])
+
+    def both():
+        plain = policy._plain_actions(obs)
+        assert plain is not None  # the plan applies to the recipe's actor
+        return plain, (policy.actor(td.clone())["action"], policy.proposal(obs))
+
+    for got, want in zip(*both()):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
+    with torch.no_grad():
+        for p in policy.actor.parameters():
+            p.add_(0.05 * torch.randn_like(p))  # the RL actor moves, the reference does not
+    (rl, ref), (rl_mod, ref_mod) = both()
+    torch.testing.assert_close(rl, rl_mod, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(ref, ref_mod, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(rl, ref)
+    out = policy(td.clone())["action"]
+    policy.__dict__["_plain_ok"] = False  # the modules' path: the same choice
+    torch.testing.assert_close(policy(td.clone())["action"], out, rtol=1e-5, atol=1e-6)

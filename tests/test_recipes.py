@@ -33,12 +33,14 @@ def read_metrics(run_dir: Path) -> list[dict]:
 def test_td3_shaping_solves_reach2d(tmp_path):
     """TD3 + NF shaping (the recipe's defaults, seed 0) keeps Reach-2D solved from
     noisy starts while it learns, and ends near the optimum (−7) at 14k env steps.
-    Measured with the current defaults (k from Φ's slope, k = 0.215): success 1.0
-    at all 15 evaluations, returns −7 … −9, −7 at 14k. With the thesis's drop rule
+    Measured with the current defaults (k from Φ's slope, k = 0.215, the BC actor kept
+    as a reference): 1.0 / −7.0 at all 14 evaluations to 13k (the run was stopped by
+    a 900 s timeout on a machine running four other jobs); with the thesis's TD3
+    (``td3.proposal=none``): success 1.0 at all 15 evaluations, returns −7 … −9. With the thesis's drop rule
     (``potential.auto_scale_rule=drop``, k = 6.6) it lost the task at 2 of 15
     (0.0 / −12 at 3k, 0.0 / −10 at 6k) and ended at −8."""
     summary = run_recipe("td3_shaping.py", tmp_path, "env.total_frames=14000",
-                         "env.eval_episodes=1", "seed=0")
+                         "env.eval_episodes=1", "seed=0", timeout=2400)
     assert summary["final_eval_success"] == 1.0
     assert summary["final_eval_return"] >= -11.0
     rows = read_metrics(tmp_path)
@@ -162,4 +164,25 @@ def test_gan_reference_preset_improves_on_bc_on_peginsertion(tmp_path):
     late = [float(r["eval_success"]) for r in rows if float(r["step"]) >= 8000]
     assert summary["final_eval_success"] >= 0.9 and min(late) >= 0.7, late
     assert summary["final_eval_return"] > bc_return + 3.0, (summary["final_eval_return"],
+                                                              bc_return)
+
+
+@pytest.mark.slow
+def test_default_recipe_keeps_and_improves_pickandplace(tmp_path):
+    """The default recipe (NF shaping, BC actor kept as a reference) on Fetch
+    PickAndPlace with sub-optimal demos, seed 0, 40k env steps: eval success back at
+    ≥ 0.9 and a return well above BC's. Measured in the committed 160k cell with the
+    same config (``benchmarks/results/robot_matrix``, ``shaping_nf_ref`` seed 0):
+    success 1.0 0.7 0.1 1.0 0.9 1.0 0.8 0.8 1.0 1.0 1.0 at 0–40k, return −25.4 (BC) →
+    −13.7 at 40k. Under the thesis's TD3 (``td3.proposal=none``) the same task is at
+    0.0–0.1 from 4k on."""
+    pytest.importorskip("mujoco")
+    summary = run_recipe("td3_shaping.py", tmp_path, "env=fetch-pick-place",
+                         "demos.quality=suboptimal", "seed=0", "env.total_frames=40000",
+                         timeout=5400)
+    rows = read_metrics(tmp_path)
+    bc_return = float(rows[0]["eval_return"])  # the BC actor, before RL
+    assert summary["config"]["td3"]["proposal"] == "auto"
+    assert summary["final_eval_success"] >= 0.9, [r["eval_success"] for r in rows]
+    assert summary["final_eval_return"] > bc_return + 5.0, (summary["final_eval_return"],
                                                               bc_return)

@@ -62,19 +62,19 @@ td3:
   demo_batch_size: 128   # demo states added to each actor update (§4.4.2); 0 disables
   demo_critic_fraction: 0.25 # share of each critic batch from demo transitions (real rewards; DDPGfD/RLPD); 0 = thesis (Algorithm 2)
   hidden: [256, 256, 256]
-  critic_init: default   # pessimistic: the critic's output starts at −1/(1−γ), the value of never succeeding, so unseen actions do not look better than demonstrated ones (not in the thesis); default: PyTorch's init; auto: pessimistic for shaped methods with BC-init
+  critic_init: auto      # pessimistic: the critic's output starts at −1/(1−γ), the value of never succeeding, so unseen actions do not look better than demonstrated ones (not in the thesis); default: PyTorch's init; auto: pessimistic with the BC reference proposal (rlshape.trainers.options)
   return_bound: none     # demos: the critic target is raised to the demo transition's discounted return, a lower bound on Q* (He et al. 2017; not in the thesis), needs demo_critic_fraction > 0; none: TD3's target; auto: demos for shaped methods with BC-init
   critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD); not in the thesis
   obs_norm: true          # actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5), as the original code; false = the thesis's text (raw states)
-  actor_lr: 1e-3
+  actor_lr: auto         # auto: 1e-4 with the BC reference proposal, 1e-3 (Appendix A) without; a number fixes it
   critic_lr: 1e-3
   tau: 0.05
-  target_update: epoch   # epoch: one soft update per collected batch (Algorithm 2 l.20-22); step: after every actor update
+  target_update: auto    # epoch: one soft update per collected batch (Algorithm 2 l.20-22); step: after every actor update; auto: step with the BC reference proposal, epoch without
   policy_delay: 2
   critic_warmup: 0       # critic-only updates before the actor starts learning
   bc_lambda: null        # set (e.g. 0.01) for the TD3+BC(λ) baseline of eq 5.1 (with potential.kind=none)
   q_filter: false        # with bc_lambda: BC only where Q(s,a_demo) > Q(s,π(s))
-  proposal: none         # bc: a frozen copy of the BC actor proposes an action beside π's, in acting and in the bootstrap target, and the critic picks the better by Q̃+k·Φ (IBRL, Hu et al. 2023; not in the thesis); none: the thesis's TD3; auto: bc for shaped methods with BC-init
+  proposal: auto         # bc: a frozen copy of the BC actor proposes an action beside π's, in acting and in the bootstrap target, and the critic picks the better by Q̃+k·Φ (IBRL, Hu et al. 2023; not in the thesis); none: the thesis's TD3 (with the auto keys above: Appendix A); auto: bc for shaped methods with BC-init
   proposal_rule: confident # confident: π acts where min_i Q_tot,i(s,π(s)) > max_i Q_tot,i(s,π_ref(s)) (the twin critics agree it is better); greedy: IBRL's larger min_i Q_tot,i
   policy_noise: 0.2
   noise_clip: 0.5

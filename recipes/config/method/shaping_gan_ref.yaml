@@ -5,6 +5,8 @@
 # (rlshape.objectives.proposals); the critic starts at −1/(1−γ); the actor learns 10×
 # slower and the targets follow every actor update, so the critic is informative
 # before the actor moves. Measured on the robot tasks: benchmarks/results/robot_collapse.
+# The TD3 recipe's defaults (td3.*=auto) resolve to the same settings for shaping_gan;
+# this preset keeps them explicit (and the harness's cell names).
 method_name: shaping_gan_ref
 potential: {kind: gan}
 td3: {proposal: bc, proposal_rule: confident, critic_init: pessimistic, actor_lr: 1e-4,

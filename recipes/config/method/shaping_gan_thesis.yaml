@@ -1,0 +1,7 @@
+# @package _global_
+# TD3 + shaping with a GAN potential (eq 4.2) exactly as the thesis's Algorithm 2 / Appendix A:
+# no BC reference proposal, PyTorch's critic init, actor lr 1e-3, one soft target
+# update per epoch. The default presets (shaping_gan) add the BC reference.
+method_name: shaping_gan_thesis
+potential: {kind: gan}
+td3: {proposal: none, critic_init: default, actor_lr: 1e-3, target_update: epoch}
