@@ -18,6 +18,17 @@ for the NF and GAN potentials.
 
     python benchmarks/potential_shape.py --task peg2d --quality suboptimal
 Writes benchmarks/results/potential_shape/<task>_<quality>.{json,png}.
+
+With ``--seeds N`` it checks instead, for each of N seeds, the library's default
+``FlowPotential`` and ``GANPotential`` (one member each, seeded, fitted on the task's
+demos with its action box) for the order shaping needs
+(:func:`rlshape.potentials.potential_ordering`): mean Φ at the demo pairs > at the demo
+states with a + N(0, 0.2²) clamped to the box > with uniform random actions. Per seed it
+records the three means, the fit time and the Φ–σ curve (noise on the actions):
+
+    python benchmarks/potential_shape.py --task fetch-pick-place --quality suboptimal --seeds 10
+Writes <out>/<task>_<quality>_seeds.{json,csv,png}; seeds already in the JSON are kept,
+so an interrupted sweep resumes.
 """
 from __future__ import annotations
 
@@ -31,7 +42,8 @@ import torch
 from tensordict import TensorDict
 
 from rlshape.envs import expert_demos
-from rlshape.potentials import EnsemblePotential, FlowPotential, GANPotential, auto_scale
+from rlshape.potentials import (EnsemblePotential, FlowPotential, GANPotential, auto_scale,
+                                potential_ordering)
 
 OLD = dict(obs_std_floor=0.0, action_std_floor=0.0, action_smoothing=0.0,
            observation_smoothing=0.0)
@@ -97,11 +109,16 @@ def main() -> None:
                         help="discount for the automatic k (default: the task's env config)")
     parser.add_argument("--exploration-noise", type=float, default=0.2)
     parser.add_argument("--out", default="benchmarks/results/potential_shape")
+    parser.add_argument("--seeds", type=int, default=None,
+                        help="check the default NF and GAN's Φ ordering on seeds 0..N-1 instead")
+    parser.add_argument("--kinds", nargs="+", default=["nf", "gan"], choices=["nf", "gan"])
     args = parser.parse_args()
     torch.set_num_threads(1)
     env_cfg = task_config(args.task)
     episodes = args.episodes if args.episodes is not None else int(env_cfg.demo_episodes)
     demos = expert_demos(args.task, episodes, quality=args.quality, seed=0)
+    if args.seeds is not None:
+        return seed_sweep(args, demos)
     obs_dim, act_dim = demos["observation"].shape[-1], demos["action"].shape[-1]
     gamma = args.gamma if args.gamma is not None else float(env_cfg.gamma)
     results = {"task": args.task, "quality": args.quality, "pairs": demos.shape[0], "episodes": episodes, "gamma": gamma,
@@ -126,6 +143,110 @@ def main() -> None:
     stem = out / f"{args.task}_{args.quality}"
     stem.with_suffix(".json").write_text(json.dumps(results, indent=2))
     plot(results, stem.with_suffix(".png"))
+
+
+KINDS = {"nf": FlowPotential, "gan": GANPotential}
+ORDER_SIGMAS = [0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
+
+
+def action_box(task: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """The task env's action bounds (the box the recipes clamp actions to)."""
+    from rlshape.envs import make_env
+
+    env = make_env(task)
+    space = env.action_spec.space
+    low, high = space.low.float().flatten(), space.high.float().flatten()
+    env.close()
+    return low, high
+
+
+def order_one(kind: str, seed: int, demos: TensorDict, low, high) -> dict:
+    """Fit the default potential of ``kind`` on ``seed``; its three means and Φ–σ curve."""
+    obs_dim, act_dim = demos["observation"].shape[-1], demos["action"].shape[-1]
+    torch.manual_seed(seed)
+    phi = KINDS[kind](obs_dim, act_dim)
+    start = time.time()
+    phi.fit(demos, progress=False, seed=seed, action_low=low, action_high=high)
+    fit_s = time.time() - start
+    order = potential_ordering(phi, demos, noise=0.2, action_low=low, action_high=high,
+                               seed=1000 + seed)
+    obs, act = demos["observation"].float(), demos["action"].float()
+    gen = torch.Generator().manual_seed(seed)
+    eps = torch.randn(act.shape, generator=gen)
+    with torch.no_grad():
+        curve = [float(phi.potential(obs, torch.maximum(torch.minimum(act + s * eps, high), low),
+                                     scale=None).mean()) for s in ORDER_SIGMAS]
+    return {"kind": kind, "seed": seed, **{k: round(v, 4) if isinstance(v, float) else v
+                                           for k, v in order.as_dict().items()},
+            "fit_s": round(fit_s, 1), "curve": [round(c, 4) for c in curve]}
+
+
+def seed_sweep(args, demos: TensorDict) -> None:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"{args.task}_{args.quality}_seeds"
+    path = stem.with_suffix(".json")
+    results = json.loads(path.read_text()) if path.exists() else {
+        "task": args.task, "quality": args.quality, "pairs": demos.shape[0],
+        "episodes": int(demos["episode"].max()) + 1 if "episode" in demos.keys() else None,
+        "noise": 0.2, "sigmas": ORDER_SIGMAS, "rows": []}
+    done = {(r["kind"], r["seed"]) for r in results["rows"]}
+    low, high = action_box(args.task)
+    for kind in args.kinds:
+        for seed in range(args.seeds):
+            if (kind, seed) in done:
+                continue
+            row = order_one(kind, seed, demos, low, high)
+            print(json.dumps({k: v for k, v in row.items() if k != "curve"}), flush=True)
+            results["rows"].append(row)
+            results["rows"].sort(key=lambda r: (r["kind"], r["seed"]))
+            path.write_text(json.dumps(results, indent=1))  # after every fit: resumable
+    with open(stem.with_suffix(".csv"), "w") as fh:
+        fh.write("kind,seed,demo,noisy,random,ordered,fit_s\n")
+        for r in results["rows"]:
+            fh.write(f"{r['kind']},{r['seed']},{r['demo']},{r['noisy']},{r['random']},"
+                     f"{r['ordered']},{r['fit_s']}\n")
+    for kind in sorted({r["kind"] for r in results["rows"]}):
+        rows = [r for r in results["rows"] if r["kind"] == kind]
+        print(f"{kind}: ordered on {sum(r['ordered'] for r in rows)} of {len(rows)} seeds; "
+              f"fit {min(r['fit_s'] for r in rows)}–{max(r['fit_s'] for r in rows)} s")
+    plot_seeds(results, stem.with_suffix(".png"))
+
+
+def plot_seeds(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    kinds = sorted({r["kind"] for r in results["rows"]})
+    fig, axes = plt.subplots(2, len(kinds), figsize=(5.5 * len(kinds), 7), squeeze=False)
+    for col, kind in enumerate(kinds):
+        rows = [r for r in results["rows"] if r["kind"] == kind]
+        ax = axes[0, col]
+        for i, (key, label) in enumerate((("demo", "demo pairs"), ("noisy", "a + N(0, 0.2²)"),
+                                          ("random", "uniform a"))):
+            ax.scatter([r["seed"] + 0.2 * (i - 1) for r in rows], [r[key] for r in rows],
+                       label=label, s=18)
+        bad = [r["seed"] for r in rows if not r["ordered"]]
+        ax.set_title(f"{kind.upper()}: ordered on {len(rows) - len(bad)}/{len(rows)} seeds"
+                     + (f" (not: {bad})" if bad else ""))
+        ax.set_xlabel("seed")
+        ax.set_ylabel("mean Φ (k = 1)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        ax = axes[1, col]
+        for r in rows:
+            ax.plot(results["sigmas"], r["curve"], marker=".", lw=1, alpha=0.7)
+        ax.axvline(0.2, color="grey", ls=":", lw=1)
+        ax.set_xlabel("action noise σ (raw units, clamped to the box)")
+        ax.set_ylabel("mean Φ (k = 1), one line per seed")
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"Default potentials' order on {results['task']} ({results['quality']}, "
+                 f"{results['pairs']} pairs)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def plot(results: dict, path: Path) -> None:

@@ -6,6 +6,7 @@
 * :class:`DistilledPotential` — opt-in: a fitted potential regressed into a small MLP
   (faster updates; a different, approximate potential).
 * :func:`potential_vs_noise` / :func:`plot_potential_vs_noise` — the Φ–σ² curve (§5.4);
+* :func:`potential_ordering` — Φ at the demos > with noisy actions > with random actions;
   :func:`plot_potential_heatmap` — Φ over a 2-D state plane (fig 5.2);
   :func:`auto_scale` — k from the Φ–σ² drop at the exploration noise.
 
@@ -16,7 +17,8 @@ All potentials are TensorDictModules with ``in_keys == ["observation", "action"]
 from .autoscale import action_noise_drop, action_noise_gradient, auto_scale
 from .base import InputNormalizer, PotentialBase
 from .distilled import DistilledPotential
-from .diagnostics import NoiseCurve, plot_potential_heatmap, plot_potential_vs_noise, potential_vs_noise
+from .diagnostics import (NoiseCurve, PotentialOrdering, plot_potential_heatmap,
+                          plot_potential_vs_noise, potential_ordering, potential_vs_noise)
 from .ensemble import EnsemblePotential
 from .flow import FlowPotential
 from .gan import GANPotential
@@ -35,4 +37,6 @@ __all__ = [
     "plot_potential_heatmap",
     "plot_potential_vs_noise",
     "potential_vs_noise",
+    "PotentialOrdering",
+    "potential_ordering",
 ]

@@ -5,6 +5,9 @@
   the pairs leave the demos; its width is set by η, its height by k) followed by a
   *flat region*. :meth:`NoiseCurve.width` measures the decreasing region honestly:
   the σ at which mean Φ has fallen by a given fraction of its total drop.
+* :func:`potential_ordering` — mean Φ at the demo pairs, at the demo states with the
+  exploration noise on the demo actions, and with uniform random actions: shaping
+  guides only if the three are in that order (Φ highest on the demos, fig 5.3).
 * :func:`plot_potential_vs_noise` — plot one or several curves against σ².
 * :func:`plot_potential_heatmap` — Φ over a 2-D state plane for a fixed action
   (fig 5.2).
@@ -26,7 +29,8 @@ from torch import Tensor
 
 from .base import InputNormalizer, PotentialBase, check_demos
 
-__all__ = ["NoiseCurve", "plot_potential_heatmap", "plot_potential_vs_noise", "potential_vs_noise"]
+__all__ = ["NoiseCurve", "PotentialOrdering", "plot_potential_heatmap", "plot_potential_vs_noise",
+           "potential_ordering", "potential_vs_noise"]
 
 
 @dataclass
@@ -127,6 +131,71 @@ def potential_vs_noise(
         means.append(float(phi.mean()))
         stds.append(float(phi.std(unbiased=False)))
     return NoiseCurve(sigmas, [s * s for s in sigmas], means, stds, space, num_samples)
+
+
+@dataclass
+class PotentialOrdering:
+    """Result of :func:`potential_ordering`: mean Φ (k = 1) at three sets of pairs."""
+
+    demo: float  # at the demo pairs (s_d, a_d)
+    noisy: float  # at (s_d, clamp(a_d + N(0, noise²)))
+    random: float  # at (s_d, a ~ uniform on the action box)
+    noise: float
+
+    @property
+    def ordered(self) -> bool:
+        """``demo > noisy > random``: Φ falls off away from the demonstrated actions."""
+        return self.demo > self.noisy > self.random
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "ordered": self.ordered}
+
+
+@torch.no_grad()
+def potential_ordering(
+    potential: PotentialBase,
+    demos: TensorDictBase,
+    *,
+    noise: float = 0.2,
+    action_low: float | Tensor = -1.0,
+    action_high: float | Tensor = 1.0,
+    seed: int = 0,
+) -> PotentialOrdering:
+    """Mean unscaled Φ at every demo state with three actions: the demonstrated one,
+    the demonstrated one plus ε ~ N(0, ``noise``²) clamped to the action box (the
+    recipes' exploration noise is 0.2), and one drawn uniformly from the box.
+
+    Potential-based shaping (eq 3.19) pushes the policy up Φ's slope, so it guides
+    towards the demonstrations only if Φ is highest there and falls off around them
+    (§5.4, fig 5.3): ``result.ordered`` checks ``demo > noisy > random``.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from rlshape.potentials import FlowPotential, potential_ordering
+        >>> _ = torch.manual_seed(0)
+        >>> obs = torch.rand(64, 2)
+        >>> demos = TensorDict({"observation": obs, "action": -obs}, [64])
+        >>> phi = FlowPotential(2, 2)
+        >>> _ = phi.fit(demos, epochs=2, progress=False)
+        >>> r = potential_ordering(phi, demos)
+        >>> sorted(r.as_dict())
+        ['demo', 'noise', 'noisy', 'ordered', 'random']
+    """
+    if not noise > 0:
+        raise ValueError(f"noise must be > 0, got {noise}")
+    obs, act = check_demos(demos, potential.observation_dim, potential.action_dim)
+    obs, act = obs.float(), act.float()
+    low = torch.as_tensor(action_low, dtype=act.dtype).expand(act.shape[-1])
+    high = torch.as_tensor(action_high, dtype=act.dtype).expand(act.shape[-1])
+    if not bool((high > low).all()):
+        raise ValueError(f"action_high must be above action_low, got {action_low}, {action_high}")
+    gen = torch.Generator().manual_seed(seed)
+    noisy = torch.maximum(torch.minimum(act + noise * torch.randn(act.shape, generator=gen),
+                                        high), low)
+    uniform = low + (high - low) * torch.rand(act.shape, generator=gen)
+    means = [float(potential.potential(obs, a, scale=None).mean()) for a in (act, noisy, uniform)]
+    return PotentialOrdering(*means, noise=float(noise))
 
 
 def _axes(ax: Axes | None) -> Axes:

@@ -57,10 +57,10 @@ class FlowPotential(PotentialBase):
             log p (eq 3.29–3.30). Larger η gives a smoother, wider potential.
         clip: inputs are clipped at ±clip std after normalisation.
 
-    ``fit`` defaults: 500 epochs (an epoch is one pass over the training split),
+    ``fit`` defaults: 150 epochs (an epoch is one pass over the training split),
     batch 128, **lr 1e-3** (Appendix A uses 1e-4 with 10 000 epochs; 1e-3 reaches
     the same plateau in a few hundred steps, so small demo sets fit in seconds),
-    20 % held out, patience 20.
+    nothing held out (``val_fraction=0``), patience 10 on the training loss.
 
     Examples:
         >>> from rlshape.envs import expert_demos
