@@ -32,8 +32,8 @@ from torchrl.envs import EnvBase
 # noise, seed, **kwargs) -> TensorDict``.
 _TASKS: dict[str, tuple[str, dict[str, Any]]] = {
     "reach2d": ("rlshape.envs.reach2d", {}),
-    "peg2d": ("rlshape.envs.peg", {"planar": True}),
-    "peg3d": ("rlshape.envs.peg", {"planar": False}),
+    "peg2d": ("rlshape.envs.peg_expert", {"planar": True}),  # its make is peg.make
+    "peg3d": ("rlshape.envs.peg_expert", {"planar": False}),
     "fetch-pick-place": ("rlshape.envs.fetch", {}),
     "mw-button-press": ("rlshape.envs.metaworld", {"task": "button-press-v3"}),
     "mw-drawer-close": ("rlshape.envs.metaworld", {"task": "drawer-close-v3"}),

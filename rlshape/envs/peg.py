@@ -328,17 +328,5 @@ def make(
                     device=device, seed=seed)
 
 
-_EXPERT_NAMES = ("expert_action", "expert_demos", "QUALITIES")
-
-
-def __getattr__(name: str):
-    """The scripted experts live in :mod:`rlshape.envs.peg_expert` (which imports this
-    module); ``peg.expert_demos`` etc. resolve there lazily, without an import cycle."""
-    if name in _EXPERT_NAMES:
-        from rlshape.envs import peg_expert
-
-        return getattr(peg_expert, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-__all__ = ["make", "expert_demos", "expert_action", "QUALITIES", "START_NOISE", "PegInsertionGymEnv", "PegFetchEnv", "GOAL",
+__all__ = ["make", "START_NOISE", "PegInsertionGymEnv", "PegFetchEnv", "GOAL",
            "HORIZON"]

@@ -120,4 +120,5 @@ def expert_demos(
     return (demos, rate) if return_success_rate else demos
 
 
-__all__ = ["expert_action", "expert_demos", "QUALITIES"]
+# ``make`` is re-exported: the task registry (rlshape.envs) reads both from this module
+__all__ = ["expert_action", "expert_demos", "make", "QUALITIES"]

@@ -1,0 +1,222 @@
+"""Where a recipe run's wall time goes, and how far it is from the machine's floor.
+
+Runs a slice of a real ``recipes/td3_shaping.py`` run in-process (the recipe's own
+config and builder; default: 16k env steps of Fetch PickAndPlace with sub-optimal
+demos) and splits its wall time, exclusively (a nested call's time is not counted
+twice), into:
+
+* ``env step``: the training env's ``_step`` (physics, reward, TorchRL wrapping);
+* ``policy``: the acting policy's forward in the collector (the actor, or with the BC
+  reference the two actors, the twin critics and Φ at both candidate actions);
+* ``replay extend``: storing collected batches, Φ(s, a) cached at insertion included;
+* ``replay sample``: drawing the critic batches;
+* ``updates``: the TD3 steps (losses, backward, optimisers, target updates);
+* ``evaluation``: the deterministic evaluation episodes (their env and policy);
+* ``other``: the rest (collector bookkeeping, hooks, logging).
+
+Beside that it prints a floor: the raw ``gymnasium`` env's time for the same number of
+steps (random actions, measured here) plus the updates' matmul FLOPs
+(``torch.utils.flop_counter`` on one update) at the GEMM rate measured here on the
+critic's layer shape. The run's wall time excludes the demo and potential fits and BC.
+
+    python benchmarks/run_profile.py                       # PickAndPlace, 16k steps
+    python benchmarks/run_profile.py --env reach2d --steps 4000 -- td3.proposal=none
+Writes benchmarks/results/run_profile/<env>.{json,png} (or --out). One thread, like
+the recipes' ``threads=auto``; report the machine's load with the numbers.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class ExclusiveTimers:
+    """Wall time per name, a nested timed call's time taken out of its caller's."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = defaultdict(float)
+        self.calls: dict[str, int] = defaultdict(int)
+        self._stack: list[list] = []
+
+    def wrap(self, name: str, fn):
+        def timed(*args, **kwargs):
+            inside_eval = any(frame[0] == "evaluation" for frame in self._stack)
+            label = "evaluation" if inside_eval else name
+            start = time.perf_counter()
+            self._stack.append([label, 0.0])
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                elapsed = time.perf_counter() - start
+                _, children = self._stack.pop()
+                self.seconds[label] += elapsed - children
+                self.calls[name] += 1
+                if self._stack:
+                    self._stack[-1][1] += elapsed
+        return timed
+
+
+def compose(env: str, steps: int, extra: list[str]):
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(str(ROOT / "recipes" / "config"), version_base="1.3"):
+        return hydra_compose("td3_shaping", overrides=[
+            f"env={env}", f"env.total_frames={steps}", "progress=false",
+            "logger.backends=csv", "overwrite=true", *extra])
+
+
+def raw_env_seconds(env: Any, steps: int) -> tuple[float, str]:
+    """Seconds for ``steps`` random-action steps of the gymnasium env under the
+    TorchRL wrapper (resets included), or of the TorchRL env where there is none."""
+    base = env
+    while hasattr(base, "base_env"):
+        base = base.base_env
+    raw = getattr(base, "_env", None)
+    if raw is None or not hasattr(raw, "step"):
+        td = env.reset()
+        start = time.perf_counter()
+        for _ in range(steps):
+            td = env.rand_step(td)
+            if bool(td["next", "done"].any()):
+                td = env.reset()
+            else:
+                td = td["next"]
+        return time.perf_counter() - start, f"{type(base).__name__} (no gymnasium env inside)"
+    raw.reset(seed=0)
+    space = raw.action_space
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = raw.step(space.sample())
+        if terminated or truncated:
+            raw.reset()
+    return time.perf_counter() - start, type(raw.unwrapped).__name__
+
+
+def update_flops(run, batch) -> float:
+    """Matmul FLOPs (forward and backward) of one update on ``batch``."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    stepper = run.trainer.optimization_stepper
+    state = {k: v.clone() for k, v in run.loss.state_dict().items()}
+    with FlopCounterMode(display=False) as counter:
+        stepper.step(run.trainer, batch)
+    run.loss.load_state_dict(state)  # the measured update leaves no trace
+    return float(counter.get_total_flops())
+
+
+def gemm_rate(width: int, batch: int, seconds: float = 1.0) -> float:
+    """FLOP/s of ``[width, width] @ [width, batch]`` (the critic's hidden layers)."""
+    a, b = torch.randn(width, width), torch.randn(width, batch)
+    for _ in range(20):
+        a @ b
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        a @ b
+        n += 1
+    return 2.0 * width * width * batch * n / (time.perf_counter() - start)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    argv = sys.argv[1:] if argv is None else argv
+    extra: list[str] = []
+    if "--" in argv:
+        extra, argv = argv[argv.index("--") + 1:], argv[:argv.index("--")]
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--env", default="fetch-pick-place")
+    parser.add_argument("--quality", default="suboptimal")
+    parser.add_argument("--steps", type=int, default=16000)
+    parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "run_profile"))
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    from rlshape.trainers import make_shaping_trainer
+
+    cfg = compose(args.env, args.steps, [f"demos.quality={args.quality}", *extra])
+    run = make_shaping_trainer(cfg, tempfile.mkdtemp(prefix="run_profile_"))
+    timers = ExclusiveTimers()
+    env = run.env
+    base = env
+    while hasattr(base, "base_env"):
+        base = base.base_env
+    base._step = timers.wrap("env step", base._step)
+    policy = run.policy
+    policy.forward = timers.wrap("policy", policy.forward)
+    run.replay.extend = timers.wrap("replay extend", run.replay.extend)
+    run.replay.sample_critic = timers.wrap("replay sample", run.replay.sample_critic)
+    stepper = run.trainer.optimization_stepper
+    stepper.step = timers.wrap("updates", stepper.step)
+    run.evaluation.evaluate = timers.wrap("evaluation", run.evaluation.evaluate)
+    start = time.perf_counter()
+    summary = run.train()
+    wall = time.perf_counter() - start
+    parts, calls = dict(timers.seconds), dict(timers.calls)
+    parts["other"] = wall - sum(parts.values())
+    updates = int(summary["updates"])
+    batch = run.replay.sample_critic()
+    flops = update_flops(run, batch)
+    width = int(max(cfg.td3.hidden))
+    rate = gemm_rate(width, int(batch.shape[0]))
+    raw_s, raw_name = raw_env_seconds(env, args.steps)
+    floor = raw_s + updates * flops / rate
+    result = {
+        "command": "python benchmarks/run_profile.py " + " ".join(sys.argv[1:] if argv is None else argv)
+                   + (" -- " + " ".join(extra) if extra else ""),
+        "env": args.env, "quality": args.quality, "steps": args.steps, "updates": updates,
+        "overrides": extra, "wall_s": round(wall, 1),
+        "parts_s": {k: round(v, 1) for k, v in sorted(parts.items(), key=lambda kv: -kv[1])},
+        "calls": calls,
+        "floor": {"raw_env": raw_name, "raw_env_s": round(raw_s, 1),
+                  "update_gflop": round(flops / 1e9, 3), "gemm_gflops": round(rate / 1e9, 2),
+                  "updates_s": round(updates * flops / rate, 1), "total_s": round(floor, 1)},
+        "wall_over_floor": round(wall / floor, 2),
+        "final_eval_success": summary["final_eval_success"],
+        "load_average": os.getloadavg()[0], "torch_threads": torch.get_num_threads(),
+    }
+    print(json.dumps(result, indent=1))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / args.env
+    stem.with_suffix(".json").write_text(json.dumps(result, indent=1))
+    plot(result, stem.with_suffix(".png"))
+    return result
+
+
+def plot(result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    parts = result["parts_s"]
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    left = 0.0
+    for name, seconds in parts.items():
+        ax.barh(["run"], [seconds], left=left, label=f"{name} {seconds:.0f} s")
+        left += seconds
+    floor = result["floor"]
+    ax.barh(["floor"], [floor["raw_env_s"]], label=f"raw env {floor['raw_env_s']:.0f} s")
+    ax.barh(["floor"], [floor["updates_s"]], left=floor["raw_env_s"],
+            label=f"update FLOPs at GEMM rate {floor['updates_s']:.0f} s")
+    ax.set_xlabel("seconds")
+    ax.set_title(f"{result['env']} ({result['quality']}), {result['steps']} env steps: "
+                 f"wall {result['wall_s']:.0f} s = {result['wall_over_floor']}× the floor "
+                 f"(load {result['load_average']:.1f})", fontsize=9)
+    ax.legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.25))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
