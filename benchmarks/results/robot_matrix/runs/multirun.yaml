@@ -127,10 +127,10 @@ hydra:
     - hydra.sweep.subdir=${env.name}/${demos.quality}/${method_name}/seed${seed}
     - hydra.mode=MULTIRUN
     task:
-    - env=peg3d
-    - method=shaping_gan_ref
+    - env=fetch-pick-place,peg3d
+    - method=bc
     - demos.quality=suboptimal
-    - seed=0
+    - seed=0,1,2,3
     - skip_done=true
     - progress=false
     - checkpoint.every=20000
@@ -138,7 +138,7 @@ hydra:
   job:
     name: td3_shaping
     chdir: false
-    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=peg3d,method=shaping_gan_ref,progress=false,resume=true,seed=0,skip_done=true
+    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=fetch-pick-place,peg3d,method=bc,progress=false,resume=true,seed=0,1,2,3,skip_done=true
     id: ???
     num: ???
     config_name: td3_shaping
@@ -152,12 +152,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/wt_a1e13c8
+    cwd: /work/wt_aa8ca48
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/wt_a1e13c8/recipes/config
+    - path: /work/wt_aa8ca48/recipes/config
       schema: file
       provider: main
     - path: ''
@@ -165,8 +165,8 @@ hydra:
       provider: schema
     output_dir: ???
     choices:
-      method: shaping_gan_ref
-      env: peg3d
+      method: bc
+      env: reach2d
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default
@@ -178,26 +178,28 @@ hydra:
       hydra/output: default
   verbose: false
 env:
-  name: peg3d
+  name: reach2d
   kwargs: {}
-  horizon: 40
-  gamma: 0.975
-  optimal_return: null
-  total_frames: 160000
+  horizon: 20
+  gamma: 0.95
+  optimal_return: -7.0
+  total_frames: 20000
   init_random_frames: 0
-  frames_per_batch: 400
+  frames_per_batch: 200
   updates_per_batch: 40
   nstep: 1
-  eval_every: 4000
-  eval_episodes: 10
-  demo_episodes: 50
-method_name: shaping_gan_ref
+  eval_every: 1000
+  eval_episodes: 5
+  demo_episodes: 10
+method_name: bc
 seed: 0
 device: auto
+threads: auto
 progress: false
 skip_done: true
 diagnostics: true
 resume: true
+overwrite: false
 deterministic: false
 checkpoint:
   every: 20000
@@ -207,8 +209,10 @@ demos:
   episodes: ${env.demo_episodes}
   quality: suboptimal
   noise: 0.0
+  path: null
+  minari: null
 potential:
-  kind: gan
+  kind: none
   ensemble: 2
   scale: auto
   auto_scale_rule: gradient
@@ -232,7 +236,7 @@ bc:
   lr: 0.001
   val_fraction: 0.1
   patience: 50
-  only: false
+  only: true
 td3:
   gamma: ${env.gamma}
   batch_size: 256
@@ -242,19 +246,19 @@ td3:
   - 256
   - 256
   - 256
-  critic_init: pessimistic
+  critic_init: auto
   return_bound: none
   critic_layer_norm: false
   obs_norm: true
-  actor_lr: 0.0001
+  actor_lr: auto
   critic_lr: 0.001
   tau: 0.05
-  target_update: step
+  target_update: auto
   policy_delay: 2
   critic_warmup: 0
   bc_lambda: null
   q_filter: false
-  proposal: bc
+  proposal: auto
   proposal_rule: confident
   policy_noise: 0.2
   noise_clip: 0.5
