@@ -21,7 +21,7 @@ critic's layer shape. The run's wall time excludes the demo and potential fits a
 
     python benchmarks/run_profile.py                       # PickAndPlace, 16k steps
     python benchmarks/run_profile.py --env reach2d --steps 4000 -- td3.proposal=none
-Writes benchmarks/results/run_profile/<env>.{json,png} (or --out). One thread, like
+Writes benchmarks/results/run_profile/<env or --name>.{json,png} (or --out). One thread, like
 the recipes' ``threads=auto``; report the machine's load with the numbers.
 """
 from __future__ import annotations
@@ -138,6 +138,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--quality", default="suboptimal")
     parser.add_argument("--steps", type=int, default=16000)
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "run_profile"))
+    parser.add_argument("--name", default=None, help="output file stem (default: the env)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     from rlshape.trainers import make_shaping_trainer
@@ -186,7 +187,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(json.dumps(result, indent=1))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    stem = out / args.env
+    stem = out / (args.name or args.env)
     stem.with_suffix(".json").write_text(json.dumps(result, indent=1))
     plot(result, stem.with_suffix(".png"))
     return result
