@@ -127,10 +127,10 @@ hydra:
     - hydra.sweep.subdir=${env.name}/${demos.quality}/${method_name}/seed${seed}
     - hydra.mode=MULTIRUN
     task:
-    - env=fetch-pick-place,peg3d
-    - method=bc
+    - env=peg3d
+    - method=shaping_nf_ref
     - demos.quality=suboptimal
-    - seed=0,1,2,3
+    - seed=0
     - skip_done=true
     - progress=false
     - checkpoint.every=20000
@@ -138,7 +138,7 @@ hydra:
   job:
     name: td3_shaping
     chdir: false
-    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=fetch-pick-place,peg3d,method=bc,progress=false,resume=true,seed=0,1,2,3,skip_done=true
+    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=peg3d,method=shaping_nf_ref,progress=false,resume=true,seed=0,skip_done=true
     id: ???
     num: ???
     config_name: td3_shaping
@@ -165,8 +165,8 @@ hydra:
       provider: schema
     output_dir: ???
     choices:
-      method: bc
-      env: reach2d
+      method: shaping_nf_ref
+      env: peg3d
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default
@@ -178,20 +178,20 @@ hydra:
       hydra/output: default
   verbose: false
 env:
-  name: reach2d
+  name: peg3d
   kwargs: {}
-  horizon: 20
-  gamma: 0.95
-  optimal_return: -7.0
-  total_frames: 20000
+  horizon: 40
+  gamma: 0.975
+  optimal_return: null
+  total_frames: 160000
   init_random_frames: 0
-  frames_per_batch: 200
+  frames_per_batch: 400
   updates_per_batch: 40
   nstep: 1
-  eval_every: 1000
-  eval_episodes: 5
-  demo_episodes: 10
-method_name: bc
+  eval_every: 4000
+  eval_episodes: 10
+  demo_episodes: 50
+method_name: shaping_nf_ref
 seed: 0
 device: auto
 threads: auto
@@ -212,7 +212,7 @@ demos:
   path: null
   minari: null
 potential:
-  kind: none
+  kind: nf
   ensemble: 2
   scale: auto
   auto_scale_rule: gradient
@@ -236,7 +236,7 @@ bc:
   lr: 0.001
   val_fraction: 0.1
   patience: 50
-  only: true
+  only: false
 td3:
   gamma: ${env.gamma}
   batch_size: 256
@@ -246,19 +246,19 @@ td3:
   - 256
   - 256
   - 256
-  critic_init: auto
+  critic_init: pessimistic
   return_bound: none
   critic_layer_norm: false
   obs_norm: true
-  actor_lr: auto
+  actor_lr: 0.0001
   critic_lr: 0.001
   tau: 0.05
-  target_update: auto
+  target_update: step
   policy_delay: 2
   critic_warmup: 0
   bc_lambda: null
   q_filter: false
-  proposal: auto
+  proposal: bc
   proposal_rule: confident
   policy_noise: 0.2
   noise_clip: 0.5
