@@ -151,13 +151,13 @@ ORDER_SIGMAS = [0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
 
 def action_box(task: str) -> tuple[torch.Tensor, torch.Tensor]:
     """The task env's action bounds (the box the recipes clamp actions to)."""
+    from rlshape.data.datasets import env_bounds
     from rlshape.envs import make_env
 
     env = make_env(task)
-    space = env.action_spec.space
-    low, high = space.low.float().flatten(), space.high.float().flatten()
+    bounds = env_bounds(env)
     env.close()
-    return low, high
+    return bounds["action_low"].float(), bounds["action_high"].float()
 
 
 def order_one(kind: str, seed: int, demos: TensorDict, low, high) -> dict:

@@ -75,14 +75,14 @@ def _task_demos(name: str) -> tuple[TensorDict, torch.Tensor, torch.Tensor]:
         return reach_set(), torch.full((2,), -1.0), torch.full((2,), 1.0)
     from omegaconf import OmegaConf
 
+    from rlshape.data.datasets import env_bounds
     from rlshape.envs import expert_demos, make_env
     from test_recipes import ROOT
 
     cfg = OmegaConf.load(ROOT / "recipes" / "config" / "env" / f"{name}.yaml")
     demos = expert_demos(name, int(cfg.demo_episodes), quality="suboptimal", seed=0)
-    env = make_env(name)
-    space = env.action_spec.space
-    return demos, space.low.float().flatten(), space.high.float().flatten()
+    bounds = env_bounds(make_env(name))
+    return demos, bounds["action_low"].float(), bounds["action_high"].float()
 
 
 @pytest.mark.slow
