@@ -105,15 +105,17 @@ def raw_env_seconds(env: Any, steps: int) -> tuple[float, str]:
 
 
 def update_flops(run, batch) -> float:
-    """Matmul FLOPs (forward and backward) of one update on ``batch``."""
+    """Mean matmul FLOPs (forward and backward) of an update on ``batch``: counted over
+    ``policy_delay`` more updates, so the actor's update is in its share, after the
+    timed slice (the run is over, so the extra updates change nothing measured)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     stepper = run.trainer.optimization_stepper
-    state = {k: v.clone() for k, v in run.loss.state_dict().items()}
+    n = int(getattr(stepper, "policy_delay", 1))
     with FlopCounterMode(display=False) as counter:
-        stepper.step(run.trainer, batch)
-    run.loss.load_state_dict(state)  # the measured update leaves no trace
-    return float(counter.get_total_flops())
+        for _ in range(n):
+            stepper.step(run.trainer, batch)
+    return float(counter.get_total_flops()) / n
 
 
 def gemm_rate(width: int, batch: int, seconds: float = 1.0) -> float:
