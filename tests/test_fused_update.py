@@ -393,3 +393,57 @@ def test_fused_update_with_normalised_observations_matches_torchrl(kind, layer_n
         call = fused.__dict__["_vmap_qnetworkN0"]
         assert isinstance(call, FusedCriticCall) and call.plan.norm is not None
     assert_close_runs(stock, fused, make_data((9,)))
+
+
+@pytest.mark.parametrize("layer_norm", [False, True], ids=["mlp", "layernorm"])
+@pytest.mark.parametrize("rows", [1, 3, 8, 9], ids=lambda n: f"{n}rows")
+def test_small_batches_run_row_major_and_match_torchrl(rows, layer_norm):
+    """Up to ROWS_MAX rows a plan runs x·Wᵀ + b (the acting path's layout), above
+    it W·x + b: both give TorchRL's losses and gradients, Standardized and
+    LayerNorm included."""
+    from torchrl.data import Bounded
+
+    from rlshape.models import make_critic, make_td3_actor
+    from rlshape.objectives.fused_plan import ROWS_MAX
+
+    assert ROWS_MAX == 8  # the parametrisation straddles it
+    spec = Bounded(-torch.ones(ACT), torch.ones(ACT), (ACT,))
+    stats = (torch.tensor([0.5, -1.0, 2.0]), torch.tensor([0.1, 2.0, 0.01]))
+    torch.manual_seed(1)
+    actor = make_td3_actor(OBS, spec, (16, 16), obs_stats=stats)
+    critic = make_critic(OBS, ACT, (16, 16), obs_stats=stats, layer_norm=layer_norm)
+    with torch.no_grad():
+        for name, p in critic.named_parameters():
+            if "weight" in name and p.ndim == 1 or "bias" in name:
+                p.add_(torch.randn_like(p) * 0.3)
+    stock, fused = stock_and_fused(TD3Loss, FusedTD3Loss, actor, critic, spec)
+    assert fused.fused_plan() is not None
+    assert_close_runs(stock, fused, make_data((rows,)))
+
+
+def test_plain_params_read_the_current_tensors():
+    """PlainParams gives a plan the module's own tensors: the TensorDict's values,
+    in-place updates, a replaced parameter and a TensorDictParams' state dict."""
+    from tensordict.nn import TensorDictParams
+
+    from rlshape.models import make_critic
+    from rlshape.objectives.fused_plan import PlainParams
+
+    critic = make_critic(OBS, ACT, (8,), obs_stats=(torch.zeros(OBS), torch.ones(OBS)))
+    plain, td = PlainParams(critic), TensorDict.from_module(critic)
+    for key, value in td.items(True, True):
+        assert plain.get(key) is value
+    layer = critic.module.net[0]
+    layer.weight = nn.Parameter(torch.zeros_like(layer.weight))  # replaced
+    assert plain.get(("module", "net", "0", "weight")) is layer.weight
+    with pytest.raises(KeyError, match="neither a parameter nor a buffer"):
+        plain.get(("module", "net", "0", "nothing"))
+
+    stacked = TensorDictParams(td.expand(2).clone())  # the loss's stacked critic copies
+    plain = PlainParams(stacked, ("module",))
+    w = plain.get(("net", "0", "weight"))
+    assert w is stacked.get(("module", "net", "0", "weight")) and w.shape[0] == 2
+    assert plain.get(("loc",)) is stacked.get(("module", "loc"))  # a buffer
+    state = {k: v + 1 for k, v in stacked.state_dict().items()}
+    stacked.load_state_dict(state)
+    torch.testing.assert_close(plain.get(("net", "0", "weight")), state["module.net.0.weight"])

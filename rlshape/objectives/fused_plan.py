@@ -7,20 +7,29 @@ input normalisation, as steps into the loss's parameter TensorDict, so that all
 critic copies run as one ``baddbmm`` per layer; :class:`ActorPlan` chains such
 plans and TorchRL's ``TanhModule`` into a deterministic actor. :func:`probe_critic`
 checks a plan against the module it was read from; anything a plan cannot read
-(``None``) or misreads (probe fails) keeps TorchRL's own code.
+(``None``) or misreads (probe fails) keeps TorchRL's own code. :class:`PlainParams`
+hands a plan the current tensors of a module without a TensorDict lookup per key
+(the acting path: one state per call).
 """
 from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.nn import (TensorDictModule, TensorDictModuleBase, TensorDictParams,
+                            TensorDictSequential)
 from tensordict.utils import NestedKey
 from torch import nn, Tensor
 from torchrl.modules import MLP, TanhModule
 
 from rlshape.models import Standardized
 
-__all__ = ["MLPPlan", "ActorPlan", "probe_critic"]
+__all__ = ["MLPPlan", "ActorPlan", "PlainParams", "probe_critic"]
+
+#: up to this many rows per call an MLP plan runs row-major (``x·Wᵀ + b``): at one
+#: or two states the features-first ``W·x`` products were 2-4x slower on CPU
+#: (measured: 256x256 layer, 2 copies, 2 rows: 84 vs 38 µs); from 16 rows on the two
+#: layouts cost the same, and features-first keeps the weight gradients in place
+ROWS_MAX = 8
 
 _ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU, nn.Identity)
 
@@ -49,7 +58,13 @@ class _LayerNormStep:
     def __init__(self, weight: tuple, bias: tuple, eps: float) -> None:
         self.weight, self.bias, self.eps = weight, bias, eps
 
-    def __call__(self, params: TensorDictBase, x: Tensor) -> Tensor:
+    def __call__(self, params: TensorDictBase, x: Tensor, rows: bool = False) -> Tensor:
+        """Features-first ``[C, h, N]`` (or ``[h, N]``); ``rows``: ``[C, N, h]``."""
+        if rows:
+            h = x.shape[-1]
+            x = nn.functional.layer_norm(x, (h,), eps=self.eps)
+            return torch.addcmul(params.get(self.bias).unsqueeze(-2), x,
+                                 params.get(self.weight).unsqueeze(-2))
         h = x.shape[-2]
         x = nn.functional.layer_norm(x.transpose(-1, -2), (h,), eps=self.eps).transpose(-1, -2)
         return torch.addcmul(params.get(self.bias).unsqueeze(-1), x,
@@ -95,30 +110,76 @@ class MLPPlan:
                 steps.append(layer)
         return cls(steps, layers[0].in_features, norm)
 
-    def __call__(self, params: TensorDictBase, x: Tensor, copies: bool) -> Tensor:
+    def __call__(self, params: TensorDictBase | "PlainParams", x: Tensor, copies: bool) -> Tensor:
         """``x [*B, in]`` (or ``[C, *B, in]`` with ``copies``, params ``[C, ...]``)."""
         # Features-first layout h = W·x + b ([C, out, N]): the weight gradient
         # grad·xᵀ then comes out in the parameter's own [out, in] layout (no copy
         # when it is accumulated), and each layer is one (b)addmm / baddbmm.
+        # Up to ROWS_MAX rows (acting), row-major x·Wᵀ + b is the faster one.
         shape = x.shape[:-1]
         x = (x.reshape(x.shape[0], -1, x.shape[-1]) if copies else x.reshape(-1, x.shape[-1]))
         if self.norm is not None:  # Standardized: loc/scale are buffers in ``params``
             (name, clip), sl = self.norm, (slice(None), None) if copies else (None,)
             x = Standardized.standardize(x, params.get(name + ("loc",))[sl],
                                          params.get(name + ("scale",))[sl], clip)
-        x = x.transpose(-1, -2)
+        rows = x.shape[-2] <= ROWS_MAX
+        if not rows:
+            x = x.transpose(-1, -2)
         for step in self.steps:
             if isinstance(step, tuple):
                 w, b = params.get(step[0]), params.get(step[1])
-                x = (torch.baddbmm(b.unsqueeze(-1), w, x) if copies
-                     else torch.addmm(b.unsqueeze(-1), w, x))
+                if rows:
+                    x = (torch.baddbmm(b.unsqueeze(-2), x, w.transpose(-1, -2)) if copies
+                         else torch.addmm(b, x, w.t()))
+                else:
+                    x = (torch.baddbmm(b.unsqueeze(-1), w, x) if copies
+                         else torch.addmm(b.unsqueeze(-1), w, x))
             elif isinstance(step, _LayerNormStep):
-                x = step(params, x)
+                x = step(params, x, rows)
             elif isinstance(step, nn.ReLU):  # in place: (b)addmm's output is not saved
                 x = torch.relu_(x)
             else:
                 x = step(x)
-        return x.transpose(-1, -2).reshape(*shape, x.shape[-2])
+        if not rows:
+            x = x.transpose(-1, -2)
+        return x.reshape(*shape, x.shape[-1])
+
+
+class PlainParams:
+    """The current tensors of a module, read by a plan's keys (``params.get(key)``).
+
+    Args:
+        root: an ``nn.Module`` (a network: keys are paths of submodule names ending
+            in a parameter or buffer name) or a ``TensorDictParams`` (keys are its
+            nested keys, under ``prefix``).
+        prefix: a key prefix inside a ``TensorDictParams`` (e.g. the critic's).
+
+    A key is resolved once to its owner's own parameter / buffer dict; each
+    :meth:`get` reads that dict, so in-place updates, ``load_state_dict`` and a
+    replaced parameter are all seen. Nested TensorDict lookups cost more than the
+    layers at one state per call, which is why the acting path uses this.
+    """
+
+    def __init__(self, root: nn.Module, prefix: tuple = ()) -> None:
+        self.root, self.prefix = root, tuple(prefix)
+        self._slots: dict = {}
+
+    def _resolve(self, key: NestedKey) -> tuple[dict, str]:
+        key = (key,) if isinstance(key, str) else tuple(key)
+        if isinstance(self.root, TensorDictParams):  # leaves registered by dotted name
+            owner, name = self.root, ".".join(self.prefix + key)
+        else:
+            owner, name = self.root.get_submodule(".".join(self.prefix + key[:-1])), key[-1]
+        for d in (owner._parameters, owner._buffers):
+            if name in d:
+                return d, name
+        raise KeyError(f"{key} is neither a parameter nor a buffer of {type(self.root).__name__}")
+
+    def get(self, key: NestedKey) -> Tensor:
+        slot = self._slots.get(key)
+        if slot is None:
+            slot = self._slots[key] = self._resolve(key)
+        return slot[0][slot[1]]
 
 
 @torch.no_grad()
@@ -169,7 +230,7 @@ class ActorPlan:
             key = m.out_keys[0]
         return cls(actor.in_keys[0], steps) if key == action_key else None
 
-    def __call__(self, params: TensorDictBase, obs: Tensor) -> Tensor:
+    def __call__(self, params: TensorDictBase | PlainParams, obs: Tensor) -> Tensor:
         x = obs
         for step in self.steps:
             if isinstance(step, MLPPlan):

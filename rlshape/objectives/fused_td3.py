@@ -33,14 +33,15 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
+from tensordict.nn import TensorDictModuleBase, TensorDictParams
 from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.objectives import TD3Loss
 from torchrl.objectives.utils import distance_loss
 
 from rlshape.objectives._compat import keys_as_properties_on_bases
-from rlshape.objectives.fused_plan import ActorPlan, MLPPlan, _names, _td, probe_critic
+from rlshape.objectives.fused_plan import (ActorPlan, MLPPlan, PlainParams, _names, _td,
+                                          probe_critic)
 
 __all__ = ["FusedTD3", "FusedTD3Loss", "MLPPlan", "ActorPlan"]
 
@@ -154,12 +155,24 @@ class FusedTD3:
             raise ValueError("action_values needs the fused TD3 update (fused=True and an "
                              "MLP actor and critic)")
         _, critic, prefix = plan
-        params = self._params(self.qvalue_network_params, prefix)
+        params = self._plain_critic_params(prefix)
         n = len(actions)  # all candidates in one batched call: [n, *B]
         action = torch.stack(actions)
         states = tensordict.expand(n, *tensordict.batch_size)
         values = self._total_q(critic, params, states, action, None).transpose(0, 1)
         return values if copies else values.min(1)[0]
+
+    def _plain_critic_params(self, prefix: tuple) -> PlainParams | TensorDictBase:
+        """The online critics' current parameters for the acting path, without a
+        TensorDict lookup per layer (kept while ``qvalue_network_params`` is)."""
+        owner = self.qvalue_network_params
+        if not isinstance(owner, TensorDictParams):
+            return self._params(owner, prefix)
+        cache = self.__dict__.get("_plain_critic")
+        if cache is None or cache.root is not owner or cache.prefix != tuple(prefix or ()):
+            cache = PlainParams(owner, tuple(prefix or ()))
+            self.__dict__["_plain_critic"] = cache
+        return cache
 
     def _total_q(self, critic: MLPPlan, params: TensorDictBase, tensordict: TensorDictBase,
                  action: Tensor, prefix: NestedKey | None) -> Tensor:

@@ -39,6 +39,8 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 
+from rlshape.objectives.fused_plan import PlainParams
+
 __all__ = ["PROPOSALS", "SELECTION_RULES", "ReferenceProposal", "ProposalPolicy"]
 
 #: the TD3 recipe's ``td3.proposal`` values: ``bc`` (the BC actor proposes),
@@ -127,13 +129,15 @@ class ProposalPolicy(TensorDictModuleBase):
         plan = self._loss.fused_plan() if hasattr(self._loss, "fused_plan") else None
         if plan is None or plan[0].in_key != self.proposal.in_key:
             return None
-        params = TensorDict.from_module(self.actor)
         if "_plain_ok" not in self.__dict__:  # the plan reads the loss's actor's names
             names = set(self._loss.actor_network_params.keys(True, True))
-            self.__dict__["_plain_ok"] = set(params.keys(True, True)) == names
+            mine = set(TensorDict.from_module(self.actor).keys(True, True))
+            self.__dict__["_plain_ok"] = mine == names
+            self.__dict__["_plain_params"] = (PlainParams(self.actor),
+                                              PlainParams(self.proposal.reference))
         if not self.__dict__["_plain_ok"]:
             return None
-        ref_params = TensorDict.from_module(self.proposal.reference)
+        params, ref_params = self.__dict__["_plain_params"]
         return plan[0](params, obs), plan[0](ref_params, obs)
 
     @torch.no_grad()

@@ -141,10 +141,10 @@ class FusedPotential:
         ms = self.members
         n = [m.normalizer for m in ms]
         self.clip = n[0].clip
-        self.obs_loc = torch.stack([x.obs_loc for x in n]).unsqueeze(1)
-        self.obs_scale = torch.stack([x.obs_scale for x in n]).unsqueeze(1)
-        self.act_loc = torch.stack([x.act_loc for x in n]).unsqueeze(1)
-        self.act_scale = torch.stack([x.act_scale for x in n]).unsqueeze(1)
+        # (s, a) normalised in one step: x ← clamp((x − loc) · (1/scale)), [K, 1, D]
+        self.loc = torch.stack([torch.cat([x.obs_loc, x.act_loc], -1) for x in n]).unsqueeze(1)
+        self.inv_scale = 1 / torch.stack([torch.cat([x.obs_scale, x.act_scale], -1)
+                                          for x in n]).unsqueeze(1)
         if self.kind == "flow":
             self.transforms = []
             for i, t in enumerate(ms[0].flow.transform.transforms):
@@ -152,8 +152,15 @@ class FusedPotential:
                                     self.compute_dtype)
                 if layers is None:
                     raise TypeError("MADE layer not fusable")
+                # the MADE's outputs interleave (shift_j, a_j); reorder the last layer's
+                # columns to [shift_1..d | a_1..d] so both are contiguous halves
+                w, b = layers[-1]
+                d = w.shape[-1] // 2
+                order = torch.cat([torch.arange(0, 2 * d, 2), torch.arange(1, 2 * d, 2)])
+                layers[-1] = (w[..., order].contiguous(), b[..., order].contiguous())
                 self.transforms.append(layers)
-            self.log_slope = math.log(1e-3)  # zuko's MonotonicAffineTransform default
+            # zuko's MonotonicAffineTransform: ℓ = a / (1 + |a / log(slope)|), slope = 1e-3
+            self.inv_log_slope = 1 / abs(math.log(1e-3))
             self.log_offset = torch.stack([m.log_offset for m in ms]).view(-1, 1)
         else:
             self.critic = _stack_mlp([m.critic for m in ms], self.compute_dtype)
@@ -190,20 +197,19 @@ class FusedPotential:
     def __call__(self, observation: Tensor, action: Tensor) -> Tensor:
         if self._version() != self._key:
             self._refresh()
-        obs = ((observation - self.obs_loc) / self.obs_scale).clamp(-self.clip, self.clip)
-        act = ((action - self.act_loc) / self.act_scale).clamp(-self.clip, self.clip)
-        x = torch.cat([obs, act], -1)  # [K, N, D]
+        x = torch.cat([observation, action], -1)  # [N, D]
+        x = ((x - self.loc) * self.inv_scale).clamp_(-self.clip, self.clip)  # [K, N, D]
         if self.kind == "gan":
             return self.members[0].floored(self._mlp(self.critic, x) - self.offset)
-        z, ladj = x, 0.0
+        z, d, log_scales = x, x.shape[-1], None
         for layers in self.transforms:
-            phi = self._mlp(layers, z).unflatten(-1, (-1, 2))
-            shift, a = phi[..., 0], phi[..., 1]
-            log_scale = a / (1 + (a / self.log_slope).abs())
-            z = z * log_scale.exp() + shift
-            ladj = ladj + log_scale.sum(-1)
-        d = z.shape[-1]
-        log_p = -0.5 * z.square().sum(-1) - 0.5 * d * math.log(2 * math.pi) + ladj
+            h = self._mlp(layers, z)
+            shift, a = h[..., :d], h[..., d:]
+            log_scale = a / a.abs().mul_(self.inv_log_slope).add_(1)
+            z = torch.addcmul(shift, z, log_scale.exp())
+            log_scales = log_scale if log_scales is None else log_scales + log_scale
+        # log p = log N(z; 0, I) + Σ ℓ (the log-det of the affine maps), summed once
+        log_p = torch.addcmul(log_scales, z, z, value=-0.5).sum(-1) - 0.5 * d * math.log(2 * math.pi)
         return torch.logaddexp(log_p, self.log_offset).unsqueeze(-1)
 
 
