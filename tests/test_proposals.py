@@ -119,6 +119,73 @@ def test_bootstrap_takes_the_better_of_the_two_candidates():
                                plain["next_state_value"])
 
 
+@pytest.mark.parametrize("potential", [True, False], ids=["shaped", "stock"])
+def test_cached_bootstrap_proposal_gives_the_same_target(potential):
+    """π_ref(s') and Φ(s', π_ref(s')) stored with a transition (bootstrap_cache) give
+    the value loss it computes without them; the cached Φ is unscaled (k_t at use)."""
+    from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
+
+    loss, _, _ = shaped_loss(potential)
+    ref = ReferenceProposal(other_actor(8))
+    loss.set_bootstrap_proposal(ref)
+    data = make_data((16,))
+    cache = loss.bootstrap_cache(data)
+    next_obs = data["next", "observation"]
+    torch.testing.assert_close(cache[NEXT_PROPOSAL_ACTION_KEY], ref(next_obs).clamp(-1, 1))
+    if potential:
+        torch.testing.assert_close(cache[NEXT_PROPOSAL_POTENTIAL_KEY].squeeze(-1),
+                                   phi(next_obs, cache[NEXT_PROPOSAL_ACTION_KEY]))
+    else:
+        assert NEXT_PROPOSAL_POTENTIAL_KEY not in cache
+    torch.manual_seed(3)
+    computed_loss, computed = loss.value_loss(data.clone())
+    torch.manual_seed(3)
+    cached_loss, cached = loss.value_loss(data.clone().update(cache))
+    torch.testing.assert_close(cached["next_state_value"], computed["next_state_value"])
+    torch.testing.assert_close(cached_loss, computed_loss)
+    wrong = {k: v + 0.5 for k, v in cache.items()}  # the batch's entries are what is read
+    torch.manual_seed(3)
+    assert not torch.allclose(loss.value_loss(data.clone().update(wrong))[1]["next_state_value"],
+                              computed["next_state_value"])
+    loss.set_bootstrap_proposal(None)
+    with pytest.raises(ValueError, match="bootstrap proposal"):
+        loss.bootstrap_cache(data)
+
+
+@pytest.mark.parametrize("nstep", [1, 3])
+def test_replay_stores_the_bootstrap_cache_with_one_step_rows_only(nstep):
+    """1-step rows and the demo transitions carry the cache; n-step rows (s' is n
+    steps on) do not, so a mixed batch has none of it; rows stored without it
+    (a resumed buffer) switch it off."""
+    from rlshape.data import ShapingReplay
+    from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
+
+    loss, _, _ = shaped_loss()
+    loss.set_bootstrap_proposal(ReferenceProposal(other_actor(8)))
+    demos = make_data((20,))
+    replay = ShapingReplay(100, 8, gamma=GAMMA, nstep=nstep, nstep_capacity=50, demos=demos,
+                           demo_batch_size=4, demo_critic_fraction=0.25)
+    replay.set_bootstrap_cache(loss.bootstrap_cache)
+    keys = {NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY}
+    assert keys <= set(replay.demo_transitions[:20].keys(True, True))
+    data = make_data((1, 12))  # one env, 12 steps
+    replay.extend(data)
+    rows = replay.buffer[:12]
+    torch.testing.assert_close(rows.select(*keys), TensorDict(loss.bootstrap_cache(rows), [12]))
+    batch = replay.sample_critic()
+    if nstep == 1:
+        assert keys <= set(batch.keys(True, True))
+    else:
+        assert not keys & set(replay.nstep_buffer.sample().keys(True, True))
+        assert not keys & set(batch.keys(True, True))  # the loss computes them for all rows
+
+    old = ShapingReplay(100, 8, gamma=GAMMA)
+    old.extend(data)  # stored before the cache existed
+    old.set_bootstrap_cache(loss.bootstrap_cache)
+    old.extend(data)
+    assert not keys & set(old.buffer[:24].keys(True, True))
+
+
 def test_bootstrap_proposal_needs_the_fused_update():
     actor, critic = make_nets("td3")
     loss = FusedTD3Loss(actor_network=actor, qvalue_network=critic, action_spec=SPEC, fused=False)
@@ -303,6 +370,10 @@ def test_recipe_with_the_options_trains_checkpoints_and_resumes_its_reference(tm
     for k, v in resumed.policy.proposal.state_dict().items():
         torch.testing.assert_close(v, reference[k])  # restored, not re-copied or re-drawn
     assert resumed.train()["env_steps"] == 600
+    from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY
+    for r in (run, resumed):  # the proposal's next-state action is stored, not recomputed
+        assert NEXT_PROPOSAL_ACTION_KEY in r.replay.buffer[:1].keys(True, True)
+        assert NEXT_PROPOSAL_ACTION_KEY in r.replay.sample_critic().keys(True, True)
 
 
 @pytest.mark.parametrize("kind", ["nf", "gan"])

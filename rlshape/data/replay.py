@@ -1,7 +1,10 @@
 """The replay path of Algorithm 2: a 1-step buffer B, an optional n-step buffer
-Bⁿ (§4.4.1), the demonstration buffer D (§4.4.2), and Φ(s,a) cached at insertion.
+Bⁿ (§4.4.1), the demonstration buffer D (§4.4.2), and Φ(s,a) cached at insertion
+(with a bootstrap proposal, also its action and Φ at s': ``set_bootstrap_cache``).
 """
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import torch
 from tensordict import TensorDictBase
@@ -118,8 +121,33 @@ class ShapingReplay:
                     demos.reshape(-1), gamma, tail_value=return_floor).to(device))
             if potential is not None:
                 data = add_potential(potential, data, cache_key)
+            self._demo_data, self._demo_critic_batch, self._device = data, demo_critic_batch, device
             self.demo_transitions = make_replay_buffer(data.shape[0], demo_critic_batch,
                                                        device=device)
+            self.demo_transitions.extend(data)
+        self._bootstrap_cache: Callable[[TensorDictBase], dict] | None = None
+
+    def set_bootstrap_cache(self, fn: Callable[[TensorDictBase], dict] | None) -> None:
+        """Store ``fn(transitions)`` (``{key: tensor [*B, ...]}``, e.g. a TD3 loss's
+        :meth:`~rlshape.objectives.fused_td3.FusedTD3.bootstrap_cache`) with every
+        1-step transition from now on, and with the demo transitions (recomputed
+        here: call it again when what ``fn`` reads changes). The n-step buffer gets
+        none of it (its next state is n steps on), so a batch mixed with n-step rows
+        carries none of these keys and the loss computes them instead. If the
+        1-step buffer already holds rows without them (a run resumed from a
+        checkpoint written without the cache), nothing is stored either.
+        ``None`` stops it."""
+        if fn is not None and len(self.buffer) > 0:
+            stored = set(self.buffer[:1].keys(True, True))
+            if not set(fn(self.buffer[:1]).keys()) <= stored:
+                fn = None
+        self._bootstrap_cache = fn
+        if self.demo_transitions is not None:
+            data = self._demo_data
+            if fn is not None:
+                data = data.clone(False).update(fn(data))
+            self.demo_transitions = make_replay_buffer(data.shape[0], self._demo_critic_batch,
+                                                       device=self._device)
             self.demo_transitions.extend(data)
 
     def __len__(self) -> int:
@@ -139,7 +167,10 @@ class ShapingReplay:
         if self.return_floor is not None:  # RL rows: the trivial bound
             data = data.set(RETURN_BOUND_KEY, torch.full(
                 (*data.shape, 1), float(self.return_floor), device=data.device))
-        self.buffer.extend(data.reshape(-1))
+        one_step = data
+        if self._bootstrap_cache is not None:
+            one_step = data.clone(False).update(self._bootstrap_cache(data))
+        self.buffer.extend(one_step.reshape(-1))
         if self.nstep_buffer is not None:
             self.nstep_buffer.extend(data)
 

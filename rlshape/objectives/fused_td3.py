@@ -43,7 +43,13 @@ from rlshape.objectives._compat import keys_as_properties_on_bases
 from rlshape.objectives.fused_plan import (ActorPlan, MLPPlan, PlainParams, _names, _td,
                                           probe_critic)
 
-__all__ = ["FusedTD3", "FusedTD3Loss", "MLPPlan", "ActorPlan"]
+__all__ = ["FusedTD3", "FusedTD3Loss", "MLPPlan", "ActorPlan", "NEXT_PROPOSAL_ACTION_KEY",
+           "NEXT_PROPOSAL_POTENTIAL_KEY"]
+
+#: a stored transition's bootstrap proposal at s', ``[*B, act_dim]`` (:meth:`FusedTD3.bootstrap_cache`)
+NEXT_PROPOSAL_ACTION_KEY = ("next", "proposal_action")
+#: the unscaled Φ(s', proposal action), ``[*B, 1]`` (:meth:`FusedTD3.bootstrap_cache`)
+NEXT_PROPOSAL_POTENTIAL_KEY = ("next", "proposal_potential")
 
 class FusedTD3:
     """Mixin over :class:`~torchrl.objectives.TD3Loss`: ``value_loss`` and
@@ -98,9 +104,10 @@ class FusedTD3:
         return probe_critic(plan, critic, params[0])
 
     # -- Φ (none here) ----------------------------------------------------------
-    def _potential_at(self, inputs: dict, batch: torch.Size, cached: Tensor | None) -> Tensor | None:
-        """``k_t·Φ`` of the pairs ``inputs`` (``{critic/potential key: tensor}``),
-        ``[*batch, 1]``, or ``None`` for no potential."""
+    def _potential_at(self, inputs: dict, batch: torch.Size, cached: Tensor | None,
+                      scaled: bool = True) -> Tensor | None:
+        """``k_t·Φ`` (``scaled=False``: Φ) of the pairs ``inputs`` (``{critic/potential
+        key: tensor}``), ``[*batch, 1]``, or ``None`` for no potential."""
         return None
 
     def _critic_inputs(self, plan: MLPPlan, td: TensorDictBase, action: Tensor | None,
@@ -144,6 +151,33 @@ class FusedTD3:
         object.__setattr__(self, "bootstrap_proposal", proposal)
 
     @torch.no_grad()
+    def bootstrap_cache(self, tensordict: TensorDictBase) -> dict[NestedKey, Tensor]:
+        """What the bootstrap reads from a batch instead of computing it, for the
+        transitions in ``tensordict``: the proposal's action at s' (clamped to the
+        action bounds) under :data:`NEXT_PROPOSAL_ACTION_KEY` and, with a potential,
+        the unscaled Φ(s', that action) under :data:`NEXT_PROPOSAL_POTENTIAL_KEY`.
+
+        The proposal and Φ are frozen, so both are fixed per stored transition:
+        :meth:`rlshape.data.ShapingReplay.set_bootstrap_cache` stores them at
+        insertion, and the value loss then evaluates neither per update (k_t
+        scales the cached Φ at use). Valid for 1-step rows only (s' is the row's
+        next state)."""
+        proposal = self.__dict__.get("bootstrap_proposal")
+        plan = self.fused_plan()
+        if proposal is None or plan is None:
+            raise ValueError("bootstrap_cache needs a bootstrap proposal "
+                             "(set_bootstrap_proposal) and the fused TD3 update")
+        actor, critic, _ = plan
+        next_obs = tensordict.get(_join("next", actor.in_key))
+        action = proposal(next_obs).clamp(self.min_action, self.max_action)
+        out = {NEXT_PROPOSAL_ACTION_KEY: action}
+        _, inputs = self._critic_inputs(critic, tensordict, action, prefix="next")
+        phi = self._potential_at(inputs, tensordict.batch_size, None, scaled=False)
+        if phi is not None:
+            out[NEXT_PROPOSAL_POTENTIAL_KEY] = phi
+        return out
+
+    @torch.no_grad()
     def action_values(self, tensordict: TensorDictBase, actions: list[Tensor], *,
                       copies: bool = False) -> Tensor:
         """``min_i Q_tot,i(s, a)`` of the online critics for each candidate action
@@ -175,11 +209,12 @@ class FusedTD3:
         return cache
 
     def _total_q(self, critic: MLPPlan, params: TensorDictBase, tensordict: TensorDictBase,
-                 action: Tensor, prefix: NestedKey | None) -> Tensor:
-        """``Q̃_i + k_t·Φ`` at ``(s, action)`` for every critic copy: ``[C, *B]``."""
+                 action: Tensor, prefix: NestedKey | None, cached: Tensor | None = None) -> Tensor:
+        """``Q̃_i + k_t·Φ`` at ``(s, action)`` for every critic copy: ``[C, *B]``
+        (``cached``: the unscaled Φ there, if known)."""
         x, inputs = self._critic_inputs(critic, tensordict, action, prefix=prefix)
         q = critic(params, x.expand(self.num_qvalue_nets, *x.shape), copies=True)
-        phi = self._potential_at(inputs, action.shape[:-1], None)
+        phi = self._potential_at(inputs, action.shape[:-1], cached)
         if phi is not None:
             q = q + phi
         return q.squeeze(-1)
@@ -213,9 +248,13 @@ class FusedTD3:
             next_value = q_next.squeeze(-1).min(0)[0]
             proposal = self.__dict__.get("bootstrap_proposal")
             if proposal is not None:  # IBRL: the better of π'(s')+ε and π_ref(s')
-                ref_action = proposal(next_obs).clamp(self.min_action, self.max_action)
+                ref_action = tensordict.get(NEXT_PROPOSAL_ACTION_KEY, None)  # bootstrap_cache
+                ref_phi = tensordict.get(NEXT_PROPOSAL_POTENTIAL_KEY, None)
+                if ref_action is None:
+                    ref_action, ref_phi = proposal(next_obs).clamp(
+                        self.min_action, self.max_action), None
                 next_value = torch.maximum(next_value, self._total_q(
-                    critic, target_q, tensordict, ref_action, "next").min(0)[0])
+                    critic, target_q, tensordict, ref_action, "next", ref_phi).min(0)[0])
         tensordict.set(("next", keys.state_action_value), next_value.unsqueeze(-1))
         x, inputs = self._critic_inputs(critic, tensordict, None)
         params = self._params(self.qvalue_network_params, prefix)

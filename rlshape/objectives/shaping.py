@@ -346,7 +346,7 @@ class ShapedTD3Loss(PotentialShapingLoss, FusedTD3, TD3Loss):
         return tensordict.get(self.cache_key, None)
 
     def _potential_at(self, inputs: dict, batch: torch.Size,
-                      cached: torch.Tensor | None) -> torch.Tensor:
+                      cached: torch.Tensor | None, scaled: bool = True) -> torch.Tensor:
         qvalue = self.qvalue_network
         if cached is not None:
             phi = check_potential_output(qvalue._shared.potential, cached, batch,
@@ -359,7 +359,7 @@ class ShapedTD3Loss(PotentialShapingLoss, FusedTD3, TD3Loss):
                 inputs[sources["observation"]], inputs[sources[POTENTIAL_ACTION_KEY]]), batch)
         else:
             phi = qvalue.evaluate_potential(_td(inputs, list(batch)))
-        return self._shared.scale * phi
+        return self._shared.scale * phi if scaled else phi
 
 
 class ShapedSACLoss(PotentialShapingLoss, SACLoss):

@@ -317,7 +317,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
                             target_updater)
         bc.register(trainer)
     if reference is not None:  # after BC: the reference is the BC actor, then frozen
-        ReferenceProposalHook(reference, actor).register(trainer)
+        ReferenceProposalHook(reference, actor, replay=replay, loss=loss).register(trainer)
     ckpt_cfg = cfg.get("checkpoint") or {}
     checkpointing = CheckpointHook(run_dir / "checkpoints", every=ckpt_cfg.get("every"),
                                    keep=int(ckpt_cfg.get("keep", 2)),

@@ -191,16 +191,25 @@ class BCPretrainHook(TrainerHookBase):
 class ReferenceProposalHook(TrainerHookBase):
     """At the Trainer's ``setup`` (after BC pre-training), copy the actor into the
     frozen :class:`~rlshape.objectives.proposals.ReferenceProposal`, once; its
-    weights are checkpointed with this hook, so a resumed run keeps its reference."""
+    weights are checkpointed with this hook, so a resumed run keeps its reference.
 
-    def __init__(self, reference: Any, actor: Any) -> None:
+    With ``replay`` and ``loss`` (a TD3 loss with this bootstrap proposal), the
+    replay then stores the proposal's action and Φ at each transition's next state
+    (``replay.set_bootstrap_cache(loss.bootstrap_cache)``), so the updates do not
+    evaluate them again."""
+
+    def __init__(self, reference: Any, actor: Any, *, replay: Any = None,
+                 loss: Any = None) -> None:
         self.reference, self.actor = reference, actor
+        self.replay, self.loss = replay, loss
         self.done = False
 
     def __call__(self) -> None:
         if not self.done:
             self.reference.copy_from(self.actor)
             self.done = True
+        if self.replay is not None and self.loss is not None:
+            self.replay.set_bootstrap_cache(self.loss.bootstrap_cache)
 
     def state_dict(self) -> dict[str, Any]:
         return {"done": self.done, "reference": self.reference.state_dict()}
