@@ -22,6 +22,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from .fused import fused_raw
 from .inputs import InputNormalizer, _check_sizes, check_demos
 
 __all__ = [
@@ -125,8 +126,7 @@ class PotentialBase(TensorDictModuleBase):
 
     def raw(self, observation: Tensor, action: Tensor) -> Tensor:
         """Unscaled potential Φ/k, shape ``[*batch, 1]``, differentiable in the inputs."""
-        from .fused import fused_raw  # frozen and fitted: all members' layers batched
-
+        # frozen and fitted: all members' layers batched (fused.py)
         if (out := fused_raw(self, [self], observation, action)) is not None:
             return out[0]
         _check_sizes(observation, action, self.observation_dim, self.action_dim)

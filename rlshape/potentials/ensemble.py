@@ -21,23 +21,9 @@ from torch import nn, Tensor
 
 from .base import _DEFAULT, PotentialBase, fit_stacked
 from .fused import fused_raw
+from .stacked import same_config
 
 __all__ = ["EnsemblePotential"]
-
-
-def _same_config(members: Sequence[nn.Module]) -> bool:
-    first = members[0]
-    ref = {k: (v.shape, v.dtype) for k, v in first.state_dict().items()}
-    for m in members[1:]:
-        if type(m) is not type(first):
-            return False
-        if {k: (v.shape, v.dtype) for k, v in m.state_dict().items()} != ref:
-            return False
-        for attr in ("grad_penalty", "gp_target", "n_critic", "betas", "latent_dim", "offset",
-                     "negatives", "action_bounds", "floor_margin"):
-            if attr in first.__dict__ and getattr(first, attr) != getattr(m, attr, None):
-                return False
-    return True
 
 
 class EnsemblePotential(PotentialBase):
@@ -137,7 +123,7 @@ class EnsemblePotential(PotentialBase):
         (over the members still training) and ``"members"``: their histories.
         """
         members = list(self.members)
-        if batched and _same_config(members):
+        if batched and same_config(members):
             histories = fit_stacked(members, demos, seed=seed, **fit_kwargs)
         else:
             histories = [m.fit(demos, seed=seed + k, **fit_kwargs) for k, m in enumerate(members)]

@@ -71,6 +71,9 @@ class FlowPotential(PotentialBase):
         torch.Size([3, 1])
     """
 
+    #: fused.py evaluates this exact class's frozen members as one batched network
+    FUSED_KIND = "flow"
+
     _fit_defaults = dict(epochs=150, batch_size=128, lr=1e-3, val_fraction=0.0, patience=10)
 
     def __init__(

@@ -38,7 +38,8 @@ from typing import Sequence
 import torch
 from torch import nn, Tensor
 
-from .base import _check_sizes
+from .inputs import _check_sizes
+from .stacked import same_config
 
 __all__ = ["FusedPotential", "fused_raw"]
 
@@ -104,14 +105,11 @@ class FusedPotential:
               compute_dtype: torch.dtype | None = None) -> "FusedPotential | None":
         """A fused evaluator of ``members`` (matmuls in ``compute_dtype`` when given),
         or ``None`` where it does not apply."""
-        from .ensemble import _same_config
-        from .flow import FlowPotential
-        from .gan import GANPotential
-
         members = list(members)
-        if not members or not _same_config(members):
+        if not members or not same_config(members):
             return None
-        kind = {FlowPotential: "flow", GANPotential: "gan"}.get(type(members[0]))
+        # the class's own FUSED_KIND, not an inherited one: a subclass may change Φ
+        kind = type(members[0]).__dict__.get("FUSED_KIND")
         if kind is None or any(p.requires_grad for m in members for p in m.parameters()):
             return None
         if kind == "flow" and not all(_plain_maf(m.flow) for m in members):

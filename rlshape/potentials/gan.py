@@ -99,6 +99,9 @@ class GANPotential(PotentialBase):
     ``patience=n`` turns early stopping (with best-state restore) on.
     """
 
+    #: fused.py evaluates this exact class's frozen members as one batched network
+    FUSED_KIND = "gan"
+
     _fit_defaults = dict(epochs=300, batch_size=128, lr=1e-3, val_fraction=0.2, patience=None)
 
     def __init__(

@@ -13,7 +13,7 @@ from typing import Any, Sequence
 import torch
 from torch import nn, Tensor
 
-__all__ = ["StackedMLP", "StackedTrainer"]
+__all__ = ["StackedMLP", "StackedTrainer", "same_config"]
 
 
 class StackedMLP(nn.Module):
@@ -91,3 +91,21 @@ class StackedTrainer:
     def restore(self, state: list[Tensor]) -> None:
         for saved, p in zip(state, self.params):
             p.copy_(saved)
+
+
+def same_config(members: Sequence[nn.Module]) -> bool:
+    """Whether ``members`` are potentials of one class with one configuration (same
+    state-dict shapes and dtypes, same fit hyper-parameters): then they can be
+    trained, and evaluated, as one stacked network."""
+    first = members[0]
+    ref = {k: (v.shape, v.dtype) for k, v in first.state_dict().items()}
+    for m in members[1:]:
+        if type(m) is not type(first):
+            return False
+        if {k: (v.shape, v.dtype) for k, v in m.state_dict().items()} != ref:
+            return False
+        for attr in ("grad_penalty", "gp_target", "n_critic", "betas", "latent_dim", "offset",
+                     "negatives", "action_bounds", "floor_margin"):
+            if attr in first.__dict__ and getattr(first, attr) != getattr(m, attr, None):
+                return False
+    return True
