@@ -127,8 +127,8 @@ hydra:
     - hydra.sweep.subdir=${env.name}/${demos.quality}/${method_name}/seed${seed}
     - hydra.mode=MULTIRUN
     task:
-    - env=peg3d
-    - method=shaping_nf_ref
+    - env=fetch-pick-place
+    - method=td3_bc_1e-4,td3,td3_bc_init,td3_bc_1e-1
     - demos.quality=suboptimal
     - seed=0
     - skip_done=true
@@ -138,7 +138,7 @@ hydra:
   job:
     name: td3_shaping
     chdir: false
-    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=peg3d,method=shaping_nf_ref,progress=false,resume=true,seed=0,skip_done=true
+    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=fetch-pick-place,method=td3_bc_1e-4,td3,td3_bc_init,td3_bc_1e-1,progress=false,resume=true,seed=0,skip_done=true
     id: ???
     num: ???
     config_name: td3_shaping
@@ -165,8 +165,8 @@ hydra:
       provider: schema
     output_dir: ???
     choices:
-      method: shaping_nf_ref
-      env: peg3d
+      method: shaping_nf
+      env: fetch-pick-place
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default
@@ -178,10 +178,10 @@ hydra:
       hydra/output: default
   verbose: false
 env:
-  name: peg3d
+  name: fetch-pick-place
   kwargs: {}
   horizon: 40
-  gamma: 0.975
+  gamma: 0.95
   optimal_return: null
   total_frames: 160000
   init_random_frames: 0
@@ -191,7 +191,7 @@ env:
   eval_every: 4000
   eval_episodes: 10
   demo_episodes: 50
-method_name: shaping_nf_ref
+method_name: shaping_nf
 seed: 0
 device: auto
 threads: auto
@@ -246,19 +246,19 @@ td3:
   - 256
   - 256
   - 256
-  critic_init: pessimistic
+  critic_init: auto
   return_bound: none
   critic_layer_norm: false
   obs_norm: true
-  actor_lr: 0.0001
+  actor_lr: auto
   critic_lr: 0.001
   tau: 0.05
-  target_update: step
+  target_update: auto
   policy_delay: 2
   critic_warmup: 0
   bc_lambda: null
   q_filter: false
-  proposal: bc
+  proposal: auto
   proposal_rule: confident
   policy_noise: 0.2
   noise_clip: 0.5
