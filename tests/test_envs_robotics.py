@@ -103,7 +103,7 @@ def test_expert_success_and_quality(name, obs_dim, horizon, module):
     opt_return = opt["next", "reward"].sum().item() / n
     sub_return = sub["next", "reward"].sum().item() / n
     assert sub_return < opt_return - 2, (name, opt_return, sub_return)
-    # demo format (DESIGN.md §3)
+    # the demo format (rlshape.data.datasets)
     for demos in (opt, sub):
         assert demos.batch_dims == 1
         assert demos["observation"].shape[-1] == obs_dim

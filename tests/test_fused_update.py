@@ -1,4 +1,4 @@
-"""The fused TD3 update, the fused potential evaluation and make_adam (issue 10).
+"""The fused TD3 update, the fused potential evaluation and make_adam.
 
 The fused code must compute TorchRL's TD3 losses (and the shaped ones) to float
 rounding: outputs, metadata and every parameter gradient, for the cases of

@@ -1,4 +1,4 @@
-"""The learning-system fixes of the PegInsertion-2D collapse (issue 7): demo
+"""The learning-system fixes of the PegInsertion-2D collapse: demo
 variety, push-away demos, success = reach and stay, n-step clearing, BC early
 stopping, normaliser floors, smoothed potentials with an automatic b, run-folder
 resume helpers and the actor diagnostics."""

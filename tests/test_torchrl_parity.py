@@ -1,4 +1,4 @@
-"""PotentialShapingLoss is a drop-in for TorchRL's TD3Loss and SACLoss (issue 9).
+"""PotentialShapingLoss is a drop-in for TorchRL's TD3Loss and SACLoss.
 
 With Φ ≡ 0 the shaped loss must *be* the stock loss: every output, every
 ``loss_*`` gradient, for TD3 and SAC (v1 and v2), 1-D and 2-D batches, every value
