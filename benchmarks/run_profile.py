@@ -6,8 +6,10 @@ demos) and splits its wall time, exclusively (a nested call's time is not counte
 twice), into:
 
 * ``env step``: the training env's ``_step`` (physics, reward, TorchRL wrapping);
+* ``env transforms``: TorchRL's transforms around that env (their own time);
 * ``policy``: the acting policy's forward in the collector (the actor, or with the BC
   reference the two actors, the twin critics and Φ at both candidate actions);
+* ``exploration noise``: TorchRL's Gaussian and ε-random action modules after it;
 * ``replay extend``: storing collected batches, Φ(s, a) cached at insertion included;
 * ``replay sample``: drawing the critic batches;
 * ``updates``: the TD3 steps (losses, backward, optimisers, target updates);
@@ -17,7 +19,8 @@ twice), into:
 Beside that it prints a floor: the raw ``gymnasium`` env's time for the same number of
 steps (random actions, measured here) plus the updates' matmul FLOPs
 (``torch.utils.flop_counter`` on one update) at the GEMM rate measured here on the
-critic's layer shape. The run's wall time excludes the demo and potential fits and BC.
+critic's layer shape. The run's wall time excludes the demo and potential fits and the
+BC pre-training at the Trainer's setup (reported beside it as ``bc_pretraining_s``).
 
     python benchmarks/run_profile.py                       # PickAndPlace, 16k steps
     python benchmarks/run_profile.py --env reach2d --steps 4000 -- td3.proposal=none
@@ -37,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torchrl.modules import AdditiveGaussianModule, EGreedyModule
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -153,8 +157,15 @@ def main(argv: list[str] | None = None) -> dict:
     while hasattr(base, "base_env"):
         base = base.base_env
     base._step = timers.wrap("env step", base._step)
+    if base is not env:  # TorchRL's transforms around the base env (their own time)
+        env._step = timers.wrap("env transforms", env._step)
     policy = run.policy
     policy.forward = timers.wrap("policy", policy.forward)
+    for module in run.trainer.collector.policy.modules():  # TorchRL's noise modules
+        if isinstance(module, (AdditiveGaussianModule, EGreedyModule)):
+            module.forward = timers.wrap("exploration noise", module.forward)
+    if run.bc is not None:  # BC pre-training runs at the Trainer's setup: not in the slice
+        run.bc.pretrain = timers.wrap("bc pretraining", run.bc.pretrain)
     run.replay.extend = timers.wrap("replay extend", run.replay.extend)
     run.replay.sample_critic = timers.wrap("replay sample", run.replay.sample_critic)
     stepper = run.trainer.optimization_stepper
@@ -164,6 +175,8 @@ def main(argv: list[str] | None = None) -> dict:
     summary = run.train()
     wall = time.perf_counter() - start
     parts, calls = dict(timers.seconds), dict(timers.calls)
+    bc_s = parts.pop("bc pretraining", 0.0)
+    wall -= bc_s
     parts["other"] = wall - sum(parts.values())
     updates = int(summary["updates"])
     batch = run.replay.sample_critic()
@@ -176,7 +189,7 @@ def main(argv: list[str] | None = None) -> dict:
         "command": "python benchmarks/run_profile.py " + " ".join(sys.argv[1:] if argv is None else argv)
                    + (" -- " + " ".join(extra) if extra else ""),
         "env": args.env, "quality": args.quality, "steps": args.steps, "updates": updates,
-        "overrides": extra, "wall_s": round(wall, 1),
+        "overrides": extra, "wall_s": round(wall, 1), "bc_pretraining_s": round(bc_s, 1),
         "parts_s": {k: round(v, 1) for k, v in sorted(parts.items(), key=lambda kv: -kv[1])},
         "calls": calls,
         "floor": {"raw_env": raw_name, "raw_env_s": round(raw_s, 1),
