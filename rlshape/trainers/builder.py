@@ -5,7 +5,8 @@ frozen potential (``potential.kind=nf|gan``) or without one
 (``potential.kind=none``: plain TD3/SAC, + BC-init with ``bc.epochs > 0``, the
 TD3+BC(λ) / Q-filter baselines with ``td3.bc_lambda``, BC alone with
 ``bc.only``). Start-up (envs, demos, potential fit, seeding, the run folder's
-recorder) comes from :mod:`rlshape.runs`; the loop is a
+recorder) comes from :mod:`rlshape.runs`, the networks, loss, replay, policy and
+stepper from :mod:`rlshape.trainers.parts`; the loop is a
 :class:`torchrl.trainers.Trainer` with an rlshape stepper and hooks
 (:mod:`rlshape.trainers.steppers`, :mod:`rlshape.trainers.hooks`) and
 checkpointing (:mod:`rlshape.trainers.checkpoint`). Config keys read besides
@@ -25,23 +26,12 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.checkpoint import Checkpoint
 from torchrl.collectors import Collector
-from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss
 from torchrl.trainers import Trainer
 
-from rlshape.data import RETURN_BOUND_KEY, ShapingReplay
+from rlshape.data import ShapingReplay
 from rlshape.evaluation import evaluate
-from rlshape.models import (make_critic, make_exploration_policy, make_sac_actor, make_td3_actor,
-                            observation_stats, pessimistic_value)
-from rlshape.objectives import (
-    FusedSACLoss,
-    FusedTD3Loss,
-    PotentialShapingLoss,
-    actor_diagnostics,
-    pretrain_bc,
-    td3_bc_actor_loss,
-)
-from rlshape.objectives.proposals import ProposalPolicy, ReferenceProposal
-from rlshape.optim import make_adam
+from rlshape.objectives import actor_diagnostics, pretrain_bc
+from rlshape.objectives.proposals import ProposalPolicy
 from rlshape.tasks import make_task
 from rlshape.runs import (
     RunRecorder,
@@ -52,9 +42,10 @@ from rlshape.runs import (
     select_device,
     validate_config,
 )
-from rlshape.trainers.options import (actor_learning_rate, critic_start, target_update_mode,
-                                      use_proposal, use_return_bound)
+from rlshape.trainers.options import critic_start, target_update_mode, use_proposal, use_return_bound
 from rlshape.trainers.checkpoint import CheckpointHook, latest_checkpoint, open_checkpoint
+from rlshape.trainers.parts import (algorithm, is_hybrid, make_loss, make_networks,
+                                    make_replay_and_policy, make_stepper)
 from rlshape.trainers.run_folder import (POTENTIAL_FILE, checkpoint_extras, prepare_run_folder,
                                          restore_potential)
 from rlshape.trainers.hooks import (
@@ -67,7 +58,7 @@ from rlshape.trainers.hooks import (
     ShapingReplayHook,
     TargetUpdateHook,
 )
-from rlshape.trainers.steppers import NonFiniteLossError, ShapingSACStepper, ShapingTD3Stepper
+from rlshape.trainers.steppers import NonFiniteLossError
 
 
 @dataclass
@@ -182,8 +173,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
            restored: Path | None) -> ShapingRun:
     """The body of :func:`make_shaping_trainer`; ``restored`` is the verified copy
     of the checkpoint to resume (its potential is loaded instead of fitted)."""
-    algo = "td3" if "td3" in cfg else "sac"
-    section = cfg[algo]
+    algo, section = algorithm(cfg)
     apply_threads(cfg.get("threads", "auto"))
     device = select_device(cfg.device)
     seed_everything(cfg.seed, deterministic=bool(cfg.get("deterministic", False)))
@@ -196,7 +186,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
     recorder = RunRecorder(run_dir, config, backends=cfg.logger.backends,
                            exp_name=exp_name or f"{algo}_shaping",
                            optimal_return=cfg.env.optimal_return)
-    hybrid = algo == "td3" and section.bc_lambda is not None
+    hybrid = is_hybrid(cfg)
     if hybrid and cfg.potential.kind != "none":
         warnings.warn(f"td3.bc_lambda={section.bc_lambda} with potential.kind="
                       f"{cfg.potential.kind}: the TD3+BC(λ) actor loss replaces the shaped "
@@ -218,102 +208,30 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
     schedule = schedule_from_config(cfg.potential)  # k_t multiplier (§4.4.5)
 
     # 3. Actor and critic; BC initialisation (eq 4.13 / 4.14) runs at the Trainer's setup
-    # obs_norm: inputs standardised with the demos' state statistics (as the thesis's original code)
-    stats = observation_stats(demos["observation"]) if section.get("obs_norm", False) else None
-    if algo == "td3":
-        actor = make_td3_actor(obs_dim, action_spec, section.hidden, device=device,
-                               obs_stats=stats)
-        bc_kwargs = dict(criterion="mse", val_fraction=cfg.bc.val_fraction,
-                         patience=cfg.bc.patience)
-    else:
-        actor = make_sac_actor(obs_dim, action_spec, section.hidden, device=device,
-                               obs_stats=stats)
-        bc_kwargs = dict(criterion="nll", action_low=action_spec.space.low,
-                         action_high=action_spec.space.high)
-    critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
-                         layer_norm=bool(section.get("critic_layer_norm", False)),
-                         obs_stats=stats, initial_value=critic_start(cfg, section))
+    nets = make_networks(cfg, task, device)
+    actor = nets.actor
 
     # 4. Loss on the shaped MDP, or the stock loss without a potential
-    if algo == "td3":
-        base, kwargs = TD3Loss, dict(policy_noise=section.policy_noise,
-                                     noise_clip=section.noise_clip)
-    else:
-        base, kwargs = SACLoss, dict(alpha_init=section.alpha_init,
-                                     fixed_alpha=section.fixed_alpha)
-    kwargs.update(actor_network=actor, qvalue_network=critic, action_spec=action_spec,
-                  loss_function="l2", num_qvalue_nets=2)
-    if potential is not None:
-        loss = PotentialShapingLoss(base, potential=potential, scale=schedule, **kwargs)
-    else:
-        loss = (FusedTD3Loss if base is TD3Loss else FusedSACLoss)(**kwargs)  # batched twin critics (fused_td3.py)
-    loss.make_value_estimator(gamma=section.gamma)
-    target_updater = SoftUpdate(loss, tau=section.tau)
-    optim_actor = make_adam(loss.actor_network_params.values(True, True),
-                            lr=actor_learning_rate(cfg, section))
-    optim_critic = make_adam(loss.qvalue_network_params.values(True, True),
-                             lr=section.critic_lr)
+    parts = make_loss(cfg, nets, potential, schedule, action_spec)
+    loss, target_updater = parts.loss, parts.target_updater
 
-    # 5. Replay: 1-step (+ n-step) buffer, demo buffer for the actor, cached Φ(s,a)
-    acting, reference = actor, None  # the policy that acts and is evaluated
-    if algo == "td3":
-        actor_demos = potential is not None or hybrid  # demo states in the actor update
-        # demo transitions in the critic batches for every method that uses the demos
-        critic_demos = actor_demos or cfg.bc.epochs > 0
-        bounded = use_return_bound(cfg)
-        replay = ShapingReplay(
-            section.buffer_size, section.batch_size, gamma=section.gamma, nstep=section.nstep,
-            nstep_capacity=section.nstep_buffer_size,
-            demos=demos if actor_demos or critic_demos else None,
-            demo_batch_size=section.demo_batch_size if actor_demos else 0, potential=potential,
-            demo_critic_fraction=section.demo_critic_fraction if critic_demos else 0.0,
-            return_floor=pessimistic_value(section.gamma) if bounded else None,
-            device=device)
-        if bounded:  # y ← max(y, G_t of the demos), a lower bound on Q*
-            loss.set_return_bound(RETURN_BOUND_KEY)
-        # IBRL-style proposals: a frozen copy of the BC actor competes with π (proposals.py)
-        reference = ReferenceProposal(actor) if use_proposal(cfg) else None
-        if reference is not None:
-            loss.set_bootstrap_proposal(reference)
-            acting = ProposalPolicy(actor, reference, loss,
-                                    rule=section.get("proposal_rule", "confident"))
-        policy = make_exploration_policy(acting, action_spec, noise_std=section.exploration_noise,
-                                         random_prob=section.random_action_prob, device=device)
-    else:
-        replay = ShapingReplay(
-            section.buffer_size, section.batch_size, gamma=section.gamma, nstep=section.nstep,
-            nstep_capacity=section.nstep_buffer_size,
-            demos=demos if potential is not None else None,
-            demo_batch_size=section.demo_batch_size, potential=potential, device=device)
-        policy = actor  # the stochastic actor explores by itself
-    collector = Collector(env, policy, frames_per_batch=cfg.env.frames_per_batch,
+    # 5. Replay: 1-step (+ n-step) buffer, demo buffers, cached Φ(s,a); the acting policy
+    rp = make_replay_and_policy(cfg, loss, actor, potential, demos, action_spec, device)
+    replay, acting, reference = rp.replay, rp.acting, rp.reference
+    collector = Collector(env, rp.policy, frames_per_batch=cfg.env.frames_per_batch,
                           total_frames=cfg.env.total_frames, device=device,
                           init_random_frames=cfg.env.init_random_frames,
                           auto_register_policy_transforms=True)
 
     # 6. The Trainer: stepper, then the hooks in the order they act on a batch
-    if algo == "td3":
-        objective = None
-        if hybrid:  # λ·J_TD3 on RL states + J_BC on demo pairs (eq 5.1)
-            def objective(states):
-                return td3_bc_actor_loss(loss, states, replay.sample_demos(),
-                                         bc_lambda=section.bc_lambda, q_filter=section.q_filter)
-        stepper = ShapingTD3Stepper(
-            loss, optim_actor, optim_critic, policy_delay=section.policy_delay,
-            critic_warmup=section.critic_warmup, actor_objective=objective,
-            target_updater=target_updater if target_update_mode(cfg, section) == "step" else None)
-    else:
-        optim_alpha = None if section.fixed_alpha else torch.optim.Adam([loss.log_alpha],
-                                                                         lr=section.alpha_lr)
-        stepper = ShapingSACStepper(loss, optim_actor, optim_critic, optim_alpha,
-                                    target_updater=target_updater)
+    stepper = make_stepper(cfg, parts, replay)
     trainer = _trainer(cfg, collector, loss, stepper)
 
     bc = None
     if cfg.bc.epochs > 0:
         bc = BCPretrainHook(partial(pretrain_bc, actor, demos.to(device), epochs=cfg.bc.epochs,
                                     batch_size=cfg.bc.batch_size, lr=cfg.bc.lr,
-                                    progress=cfg.progress, seed=cfg.seed, **bc_kwargs),
+                                    progress=cfg.progress, seed=cfg.seed, **nets.bc_kwargs),
                             target_updater)
         bc.register(trainer)
     if reference is not None:  # after BC: the reference is the BC actor, then frozen

@@ -1,0 +1,185 @@
+"""The parts of a recipe run, one ``make_*`` per part, each from the recipe config.
+
+:func:`~rlshape.trainers.builder.make_shaping_trainer` calls them in this order
+(the config section ``td3`` or ``sac`` decides the algorithm):
+
+1. :func:`make_networks`: the actor and the twin critic (eq 4.13 / 4.14's BC
+   criterion comes with them);
+2. :func:`make_loss`: TD3/SAC on the shaped MDP (``PotentialShapingLoss``), or the
+   stock loss without a potential, with its target updater and optimisers;
+3. :func:`make_replay_and_policy`: the buffers of Algorithm 2 (1-step, n-step, demo
+   states, demo transitions, Φ(s,a) cached at insertion) and the policy that acts
+   (TD3: the actor, or π against the frozen BC reference, with exploration noise);
+4. :func:`make_stepper`: one optimisation step of the Trainer (TD3 with its actor
+   objective and target-update mode, or SAC).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import torch
+from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss
+
+from rlshape.data import RETURN_BOUND_KEY, ShapingReplay
+from rlshape.models import (make_critic, make_exploration_policy, make_sac_actor, make_td3_actor,
+                            observation_stats, pessimistic_value)
+from rlshape.objectives import FusedSACLoss, FusedTD3Loss, PotentialShapingLoss, td3_bc_actor_loss
+from rlshape.objectives.proposals import ProposalPolicy, ReferenceProposal
+from rlshape.optim import make_adam
+from rlshape.trainers.options import (actor_learning_rate, critic_start, target_update_mode,
+                                      use_proposal, use_return_bound)
+from rlshape.trainers.steppers import ShapingSACStepper, ShapingTD3Stepper
+
+__all__ = ["algorithm", "is_hybrid", "Networks", "LossParts", "ReplayParts", "make_networks",
+           "make_loss", "make_replay_and_policy", "make_stepper"]
+
+
+def algorithm(cfg: Any) -> tuple[str, Any]:
+    """``("td3" | "sac", that config section)``."""
+    algo = "td3" if "td3" in cfg else "sac"
+    return algo, cfg[algo]
+
+
+def is_hybrid(cfg: Any) -> bool:
+    """A TD3+BC(λ) / Q-filter run (eq 5.1): ``td3.bc_lambda`` is set."""
+    algo, section = algorithm(cfg)
+    return algo == "td3" and section.get("bc_lambda") is not None
+
+
+@dataclass
+class Networks:
+    actor: Any
+    critic: Any
+    #: the BC pre-training criterion's arguments (TD3: MSE, eq 4.13; SAC: NLL, eq 4.14)
+    bc_kwargs: dict
+
+
+def make_networks(cfg: Any, task: Any, device: Any) -> Networks:
+    """Actor and critic of ``[*hidden]`` layers; with ``obs_norm`` their inputs are
+    standardised with the demos' state statistics (the thesis's original code);
+    the critic starts at :func:`~rlshape.trainers.options.critic_start`."""
+    algo, section = algorithm(cfg)
+    obs_dim, act_dim, spec = task.observation_dim, task.action_dim, task.action_spec
+    stats = observation_stats(task.demos["observation"]) if section.get("obs_norm", False) else None
+    if algo == "td3":
+        actor = make_td3_actor(obs_dim, spec, section.hidden, device=device, obs_stats=stats)
+        bc_kwargs = dict(criterion="mse", val_fraction=cfg.bc.val_fraction,
+                         patience=cfg.bc.patience)
+    else:
+        actor = make_sac_actor(obs_dim, spec, section.hidden, device=device, obs_stats=stats)
+        bc_kwargs = dict(criterion="nll", action_low=spec.space.low, action_high=spec.space.high)
+    critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
+                         layer_norm=bool(section.get("critic_layer_norm", False)),
+                         obs_stats=stats, initial_value=critic_start(cfg, section))
+    return Networks(actor, critic, bc_kwargs)
+
+
+@dataclass
+class LossParts:
+    loss: Any
+    target_updater: SoftUpdate
+    optim_actor: torch.optim.Optimizer
+    optim_critic: torch.optim.Optimizer
+
+
+def make_loss(cfg: Any, nets: Networks, potential: Any, schedule: Callable[[int], float],
+              action_spec: Any) -> LossParts:
+    """``PotentialShapingLoss(TD3Loss | SACLoss)`` with the potential and its k_t
+    schedule (eq 4.5–4.11), or the fused stock loss without a potential; the value
+    estimator at γ, a soft target updater at τ and Adam for actor and critic."""
+    algo, section = algorithm(cfg)
+    if algo == "td3":
+        base, kwargs = TD3Loss, dict(policy_noise=section.policy_noise,
+                                     noise_clip=section.noise_clip)
+    else:
+        base, kwargs = SACLoss, dict(alpha_init=section.alpha_init,
+                                     fixed_alpha=section.fixed_alpha)
+    kwargs.update(actor_network=nets.actor, qvalue_network=nets.critic, action_spec=action_spec,
+                  loss_function="l2", num_qvalue_nets=2)
+    if potential is not None:
+        loss = PotentialShapingLoss(base, potential=potential, scale=schedule, **kwargs)
+    else:  # batched twin critics (fused_td3.py / fused_sac.py)
+        loss = (FusedTD3Loss if base is TD3Loss else FusedSACLoss)(**kwargs)
+    loss.make_value_estimator(gamma=section.gamma)
+    return LossParts(
+        loss, SoftUpdate(loss, tau=section.tau),
+        make_adam(loss.actor_network_params.values(True, True),
+                  lr=actor_learning_rate(cfg, section)),
+        make_adam(loss.qvalue_network_params.values(True, True), lr=section.critic_lr))
+
+
+@dataclass
+class ReplayParts:
+    replay: ShapingReplay
+    #: the policy that acts and is evaluated: the actor, or a ProposalPolicy over it
+    acting: Any
+    #: the frozen BC reference (TD3 with ``td3.proposal`` on), else ``None``
+    reference: ReferenceProposal | None
+    #: what the collector runs: ``acting`` with exploration noise (TD3), the actor (SAC)
+    policy: Any
+
+
+def make_replay_and_policy(cfg: Any, loss: Any, actor: Any, potential: Any, demos: Any,
+                           action_spec: Any, device: Any) -> ReplayParts:
+    """The replay of Algorithm 2 and the acting policy.
+
+    TD3: demo states join the actor update with a potential or the TD3+BC(λ) term
+    (§4.4.2); demo transitions join the critic batches of every method that uses
+    the demos; the return bound and the BC reference follow their options
+    (:mod:`rlshape.trainers.options`). SAC: the stochastic actor explores itself."""
+    algo, section = algorithm(cfg)
+    if algo != "td3":
+        replay = ShapingReplay(
+            section.buffer_size, section.batch_size, gamma=section.gamma, nstep=section.nstep,
+            nstep_capacity=section.nstep_buffer_size,
+            demos=demos if potential is not None else None,
+            demo_batch_size=section.demo_batch_size, potential=potential, device=device)
+        return ReplayParts(replay, actor, None, actor)
+    actor_demos = potential is not None or is_hybrid(cfg)  # demo states in the actor update
+    critic_demos = actor_demos or cfg.bc.epochs > 0
+    bounded = use_return_bound(cfg)
+    replay = ShapingReplay(
+        section.buffer_size, section.batch_size, gamma=section.gamma, nstep=section.nstep,
+        nstep_capacity=section.nstep_buffer_size,
+        demos=demos if actor_demos or critic_demos else None,
+        demo_batch_size=section.demo_batch_size if actor_demos else 0, potential=potential,
+        demo_critic_fraction=section.demo_critic_fraction if critic_demos else 0.0,
+        return_floor=pessimistic_value(section.gamma) if bounded else None,
+        device=device)
+    if bounded:  # y ← max(y, G_t of the demos), a lower bound on Q*
+        loss.set_return_bound(RETURN_BOUND_KEY)
+    # IBRL-style proposals: a frozen copy of the BC actor competes with π (proposals.py)
+    acting, reference = actor, None
+    if use_proposal(cfg):
+        reference = ReferenceProposal(actor)
+        loss.set_bootstrap_proposal(reference)
+        acting = ProposalPolicy(actor, reference, loss,
+                                rule=section.get("proposal_rule", "confident"))
+    policy = make_exploration_policy(acting, action_spec, noise_std=section.exploration_noise,
+                                     random_prob=section.random_action_prob, device=device)
+    return ReplayParts(replay, acting, reference, policy)
+
+
+def make_stepper(cfg: Any, parts: LossParts, replay: ShapingReplay) -> Any:
+    """TD3: ``ShapingTD3Stepper`` with the policy delay, the critic warm-up, the
+    TD3+BC(λ) / Q-filter actor objective (eq 5.1) on hybrid runs and the target
+    update after each actor update in ``td3.target_update=step`` mode. SAC:
+    ``ShapingSACStepper`` (α learned unless fixed)."""
+    algo, section = algorithm(cfg)
+    loss = parts.loss
+    if algo != "td3":
+        optim_alpha = None if section.fixed_alpha else torch.optim.Adam([loss.log_alpha],
+                                                                         lr=section.alpha_lr)
+        return ShapingSACStepper(loss, parts.optim_actor, parts.optim_critic, optim_alpha,
+                                 target_updater=parts.target_updater)
+    objective = None
+    if is_hybrid(cfg):  # λ·J_TD3 on RL states + J_BC on demo pairs (eq 5.1)
+        def objective(states):
+            return td3_bc_actor_loss(loss, states, replay.sample_demos(),
+                                     bc_lambda=section.bc_lambda, q_filter=section.q_filter)
+    per_step = target_update_mode(cfg, section) == "step"
+    return ShapingTD3Stepper(
+        loss, parts.optim_actor, parts.optim_critic, policy_delay=section.policy_delay,
+        critic_warmup=section.critic_warmup, actor_objective=objective,
+        target_updater=parts.target_updater if per_step else None)
