@@ -30,6 +30,25 @@ def read_metrics(run_dir: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+def test_td3_shaping_improves_on_suboptimal_demos_on_reach2d(tmp_path):
+    """The recipe's defaults (NF shaping, the BC actor kept as a reference) on Reach-2D
+    with sub-optimal demos, seed 0: RL improves on the demonstrator within 8k env steps.
+    Measured with the current code: success / return 1.0 / −15.0 (BC) at 0, 0.2 at
+    1k–2k, 1.0 from 3k, −11.0, −10.0, −8.6, −7.6, −7.8, −7.2 at 3k–8k (207 s with one
+    other job on the 2 cores); with the acting code of commit aa8ca48 (the same maths,
+    other float rounding) seeds 0–3 were at −7.0 … −8.0 by 6k–8k
+    (benchmarks/results/reach2d_default)."""
+    summary = run_recipe("td3_shaping.py", tmp_path, "env.total_frames=8000",
+                         "demos.quality=suboptimal", "seed=0", timeout=1800)
+    rows = read_metrics(tmp_path)
+    bc_return = float(rows[0]["eval_return"])  # the BC actor, before RL
+    assert summary["final_eval_success"] == 1.0
+    assert summary["final_eval_return"] >= bc_return + 5.0, (summary["final_eval_return"],
+                                                             bc_return)
+    assert all(float(r["eval_success"]) == 1.0 for r in rows[-3:]), rows[-3:]
+
+
+@pytest.mark.slow
 def test_td3_shaping_solves_reach2d(tmp_path):
     """TD3 + NF shaping (the recipe's defaults, seed 0) keeps Reach-2D solved from
     noisy starts while it learns, and ends near the optimum (−7) at 14k env steps.
