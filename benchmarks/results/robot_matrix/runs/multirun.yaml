@@ -127,8 +127,8 @@ hydra:
     - hydra.sweep.subdir=${env.name}/${demos.quality}/${method_name}/seed${seed}
     - hydra.mode=MULTIRUN
     task:
-    - env=fetch-pick-place
-    - method=td3_bc_1e-4,td3,td3_bc_init,td3_bc_1e-1
+    - env=peg3d
+    - method=td3
     - demos.quality=suboptimal
     - seed=0
     - skip_done=true
@@ -138,7 +138,7 @@ hydra:
   job:
     name: td3_shaping
     chdir: false
-    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=fetch-pick-place,method=td3_bc_1e-4,td3,td3_bc_init,td3_bc_1e-1,progress=false,resume=true,seed=0,skip_done=true
+    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=peg3d,method=td3,progress=false,resume=true,seed=0,skip_done=true
     id: ???
     num: ???
     config_name: td3_shaping
@@ -165,8 +165,8 @@ hydra:
       provider: schema
     output_dir: ???
     choices:
-      method: shaping_nf
-      env: fetch-pick-place
+      method: td3
+      env: peg3d
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default
@@ -178,10 +178,10 @@ hydra:
       hydra/output: default
   verbose: false
 env:
-  name: fetch-pick-place
+  name: peg3d
   kwargs: {}
   horizon: 40
-  gamma: 0.95
+  gamma: 0.975
   optimal_return: null
   total_frames: 160000
   init_random_frames: 0
@@ -191,7 +191,7 @@ env:
   eval_every: 4000
   eval_episodes: 10
   demo_episodes: 50
-method_name: shaping_nf
+method_name: td3
 seed: 0
 device: auto
 threads: auto
@@ -212,7 +212,7 @@ demos:
   path: null
   minari: null
 potential:
-  kind: nf
+  kind: none
   ensemble: 2
   scale: auto
   auto_scale_rule: gradient
@@ -231,7 +231,7 @@ potential:
   decay_start: null
   decay_window: null
 bc:
-  epochs: 2000
+  epochs: 0
   batch_size: 128
   lr: 0.001
   val_fraction: 0.1
