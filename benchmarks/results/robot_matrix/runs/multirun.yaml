@@ -127,7 +127,7 @@ hydra:
     - hydra.sweep.subdir=${env.name}/${demos.quality}/${method_name}/seed${seed}
     - hydra.mode=MULTIRUN
     task:
-    - env=peg3d
+    - env=fetch-pick-place
     - method=td3
     - demos.quality=suboptimal
     - seed=0
@@ -138,7 +138,7 @@ hydra:
   job:
     name: td3_shaping
     chdir: false
-    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=peg3d,method=td3,progress=false,resume=true,seed=0,skip_done=true
+    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=fetch-pick-place,method=td3,progress=false,resume=true,seed=0,skip_done=true
     id: ???
     num: ???
     config_name: td3_shaping
@@ -166,7 +166,7 @@ hydra:
     output_dir: ???
     choices:
       method: td3
-      env: peg3d
+      env: fetch-pick-place
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default
@@ -178,10 +178,10 @@ hydra:
       hydra/output: default
   verbose: false
 env:
-  name: peg3d
+  name: fetch-pick-place
   kwargs: {}
   horizon: 40
-  gamma: 0.975
+  gamma: 0.95
   optimal_return: null
   total_frames: 160000
   init_random_frames: 0
