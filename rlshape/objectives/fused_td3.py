@@ -248,13 +248,12 @@ class FusedTD3:
             next_value = q_next.squeeze(-1).min(0)[0]
             proposal = self.__dict__.get("bootstrap_proposal")
             if proposal is not None:  # IBRL: the better of π'(s')+ε and π_ref(s')
-                ref_action = tensordict.get(NEXT_PROPOSAL_ACTION_KEY, None)  # bootstrap_cache
-                ref_phi = tensordict.get(NEXT_PROPOSAL_POTENTIAL_KEY, None)
-                if ref_action is None:
-                    ref_action, ref_phi = proposal(next_obs).clamp(
-                        self.min_action, self.max_action), None
+                # π_ref(s') and Φ there: stored with the batch's transitions, else computed
+                stored = tensordict.get(NEXT_PROPOSAL_ACTION_KEY, None) is not None
+                ref = tensordict if stored else self.bootstrap_cache(tensordict)
                 next_value = torch.maximum(next_value, self._total_q(
-                    critic, target_q, tensordict, ref_action, "next", ref_phi).min(0)[0])
+                    critic, target_q, tensordict, ref.get(NEXT_PROPOSAL_ACTION_KEY), "next",
+                    ref.get(NEXT_PROPOSAL_POTENTIAL_KEY, None)).min(0)[0])
         tensordict.set(("next", keys.state_action_value), next_value.unsqueeze(-1))
         x, inputs = self._critic_inputs(critic, tensordict, None)
         params = self._params(self.qvalue_network_params, prefix)
