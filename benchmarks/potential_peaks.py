@@ -38,7 +38,9 @@ def fit(task: str, quality: str, variant: str, seed: int):
     """The recipe's potential for ``variant`` (``method[,override,...]``) and its demos."""
     from hydra import compose, initialize_config_dir
 
-    from rlshape.runs import fit_potential_from_config, make_task, seed_everything
+    from rlshape.runtime import seed_everything
+    from rlshape.tasks import make_task
+    from rlshape.trainers.potential_part import fit_potential_from_config
 
     method, *overrides = variant.split(",")
     with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):

@@ -17,7 +17,7 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from rlshape.runs import finished_summary
+from rlshape.trainers.recorder import finished_summary
 from rlshape.trainers import make_shaping_trainer
 
 

@@ -4,8 +4,10 @@ TD3 or SAC (the config section ``td3`` or ``sac`` decides), with a fitted,
 frozen potential (``potential.kind=nf|gan``) or without one
 (``potential.kind=none``: plain TD3/SAC, + BC-init with ``bc.epochs > 0``, the
 TD3+BC(λ) / Q-filter baselines with ``td3.bc_lambda``, BC alone with
-``bc.only``). Start-up (envs, demos, potential fit, seeding, the run folder's
-recorder) comes from :mod:`rlshape.runs`, the networks, loss, replay, policy and
+``bc.only``). Start-up comes from :mod:`rlshape.config` (validation),
+:mod:`rlshape.runtime` (device, threads, seeds), :mod:`rlshape.tasks` (envs, demos),
+:mod:`rlshape.trainers.potential_part` (the potential and its k_t schedule) and
+:mod:`rlshape.trainers.recorder` (the run's records); the networks, loss, replay, policy and
 stepper from :mod:`rlshape.trainers.parts`; the loop is a
 :class:`torchrl.trainers.Trainer` with an rlshape stepper and hooks
 (:mod:`rlshape.trainers.steppers`, :mod:`rlshape.trainers.hooks`) and
@@ -33,15 +35,10 @@ from rlshape.evaluation import evaluate
 from rlshape.objectives import actor_diagnostics, pretrain_bc
 from rlshape.objectives.proposals import ProposalPolicy
 from rlshape.tasks import make_task
-from rlshape.runs import (
-    RunRecorder,
-    apply_threads,
-    fit_potential_from_config,
-    schedule_from_config,
-    seed_everything,
-    select_device,
-    validate_config,
-)
+from rlshape.config import validate_config
+from rlshape.runtime import apply_threads, seed_everything, select_device
+from rlshape.trainers.potential_part import fit_potential_from_config, schedule_from_config
+from rlshape.trainers.recorder import RunRecorder
 from rlshape.trainers.options import critic_start, target_update_mode, use_proposal, use_return_bound
 from rlshape.trainers.checkpoint import CheckpointHook, latest_checkpoint, open_checkpoint
 from rlshape.trainers.parts import (algorithm, is_hybrid, make_loss, make_networks,
@@ -87,7 +84,7 @@ class ShapingRun:
     save_actor: bool = True
     #: the training env (a resumed run reseeds it for fresh episodes)
     env: Any = None
-    #: the demos' source and counts (:func:`rlshape.runs.load_task_demos`)
+    #: the demos' source and counts (:func:`rlshape.tasks.load_task_demos`)
     demo_source: dict | None = None
 
     @property

@@ -32,7 +32,7 @@ from typing import Any
 
 import torch
 
-from rlshape.runs import PARTIAL_OUTPUTS, clear_partial_run
+from rlshape.trainers.recorder import PARTIAL_OUTPUTS, clear_partial_run
 from rlshape.trainers.checkpoint import LATEST, checkpoint_names, latest_checkpoint
 
 RUN_CONFIG = "run_config.json"
