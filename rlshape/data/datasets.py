@@ -78,6 +78,22 @@ def save_demos(demos: TensorDictBase, path: str | os.PathLike, *, overwrite: boo
     data are written to a temporary directory beside ``path`` and renamed into
     place only once complete. The metadata key ``"files"`` (reserved) records
     every file's size and SHA-256, which :func:`load_demos` checks.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from rlshape.envs import expert_demos
+        >>> demos = expert_demos("reach2d", 2)
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     path = save_demos(demos, os.path.join(tmp, "reach2d"),
+        ...                       metadata={"task": "reach2d"})
+        ...     written = sorted(os.listdir(path))
+        ...     try:
+        ...         save_demos(demos, path)
+        ...     except FileExistsError:
+        ...         print("not overwritten")
+        not overwritten
+        >>> META_FILE in written, "observation.memmap" in written
+        (True, True)
     """
     validate_demos(demos)
     path = Path(path)
@@ -130,6 +146,18 @@ def load_demos(
     checksums were recorded loads with a warning that it cannot be verified.
     With ``env`` (a TorchRL env), the observation/action sizes and the action
     bounds are read from its specs; explicit arguments take precedence.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from rlshape.envs import expert_demos, make_env
+        >>> demos = expert_demos("reach2d", 2)
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     path = save_demos(demos, os.path.join(tmp, "reach2d"))
+        ...     loaded = load_demos(path, env=make_env("reach2d"))  # sizes, action box
+        >>> loaded.shape, sorted(loaded.keys()) == sorted(demos.keys())
+        (torch.Size([40]), True)
+        >>> bool((loaded["action"] == demos["action"]).all())
+        True
     """
     path = Path(path)
     if not path.is_dir():

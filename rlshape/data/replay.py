@@ -52,6 +52,30 @@ class ShapingReplay:
             transition's discounted return with this worst-case tail
             (:func:`~rlshape.data.returns.discounted_returns`), the floor itself for
             RL transitions (no bound). ``None``: no such entry.
+
+    Examples:
+        A 1-step and a 3-step buffer (eq 4.12) with Φ cached at insertion, and the
+        demo buffer D for the actor's states:
+
+        >>> from rlshape.envs import expert_demos, make_env
+        >>> from rlshape.potentials import FlowPotential
+        >>> demos = expert_demos("reach2d", 4)
+        >>> phi = FlowPotential(2, 2, num_transforms=1, hidden_features=[16])
+        >>> _ = phi.fit(demos, epochs=2, progress=False)
+        >>> replay = ShapingReplay(1000, 32, gamma=0.95, nstep=3, demos=demos,
+        ...                        demo_batch_size=8, potential=phi)
+        >>> rollout = make_env("reach2d").rollout(10)  # random actions, [T] = [10]
+        >>> replay.extend(rollout)
+        >>> len(replay), len(replay.nstep_buffer)  # Bⁿ keeps the last n steps back
+        (10, 7)
+        >>> batch = replay.sample_critic()  # 16 rows from B, 16 from Bⁿ
+        >>> batch.shape, "potential" in batch.keys(), "steps_to_next_obs" in batch.keys()
+        (torch.Size([32]), True, True)
+        >>> replay.sample_actor(batch, ["observation"]).shape  # + 8 demo states
+        torch.Size([40])
+        >>> replay.clear_nstep()
+        >>> len(replay.nstep_buffer)
+        0
     """
 
     def __init__(

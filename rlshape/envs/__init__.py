@@ -62,7 +62,20 @@ def _task_module(name: str):
 
 
 def make_env(name: str, **kwargs: Any) -> EnvBase:
-    """Build the TorchRL env of task ``name``; ``kwargs`` go to its factory."""
+    """Build the TorchRL env of task ``name``; ``kwargs`` go to its factory.
+
+    Examples:
+        >>> import torch
+        >>> env = make_env("reach2d")
+        >>> td = env.reset()
+        >>> td["observation"].shape, env.action_spec.shape
+        (torch.Size([2]), torch.Size([2]))
+        >>> td = env.step(td.set("action", torch.ones(2)))  # away from the goal set
+        >>> td["next", "reward"], td["next", "is_success"]
+        (tensor([-1.]), tensor([False]))
+        >>> make_env("reach2d", batch_size=[4]).reset()["observation"].shape
+        torch.Size([4, 2])
+    """
     module, bound = _task_module(name)
     return module.make(**{**bound, **kwargs})
 
@@ -92,6 +105,20 @@ def expert_demos(
         A TensorDict with batch size ``[N]`` and keys ``"observation"``,
         ``"action"``, ``("next", "observation")``, ``("next", "reward")``,
         ``("next", "is_success")``, ``"episode"`` and ``"step"``.
+
+    Examples:
+        Three optimal Reach-2D episodes of the 20-step horizon, each at the goal
+        after 7 steps of reward −1:
+
+        >>> demos = expert_demos("reach2d", 3)
+        >>> demos.shape, demos["observation"].shape, demos["action"].shape
+        (torch.Size([60]), torch.Size([60, 2]), torch.Size([60, 2]))
+        >>> demos["episode"].unique().tolist()
+        [0, 1, 2]
+        >>> float(demos["next", "reward"].sum()) / 3
+        -7.0
+        >>> bool(demos["next", "is_success"][demos["step"] == 19].all())
+        True
     """
     qualities = _QUALITIES.get(name, ("optimal", "suboptimal"))
     if name in _TASKS and quality not in qualities:

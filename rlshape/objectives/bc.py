@@ -92,15 +92,30 @@ def pretrain_bc(
         action_low, action_high: the action box, for the NLL's squashing and for
             the check that every demo action lies inside it (a deterministic
             actor's own bounds, read from its ``TanhModule``, take precedence).
-
-    The demos are validated first (:func:`rlshape.data.validate_demos`, against the
-    actor's input width, action width and action box); a bad set raises
-    ``ValueError`` naming the problem before any weight changes.
         val_fraction: fraction of the pairs held out; when > 0, training stops
             after ``patience`` epochs without a lower held-out loss and the actor
             is left at its best held-out epoch. 0 trains on every pair for
             ``epochs`` epochs.
         progress: show a tqdm progress bar.
+
+    The demos are validated first (:func:`rlshape.data.validate_demos`, against the
+    actor's input width, action width and action box); a bad set raises
+    ``ValueError`` naming the problem before any weight changes.
+
+    Examples:
+        A TD3 actor cloned with the MSE of eq 4.13 (``criterion="auto"`` picks it,
+        the actor has no ``get_dist``):
+
+        >>> import torch
+        >>> from torchrl.data import Bounded
+        >>> from rlshape.envs import expert_demos
+        >>> from rlshape.models import make_td3_actor
+        >>> _ = torch.manual_seed(0)
+        >>> actor = make_td3_actor(2, Bounded(-1.0, 1.0, shape=(2,)), [32])
+        >>> demos = expert_demos("reach2d", 4)
+        >>> losses = pretrain_bc(actor, demos, epochs=20, progress=False)
+        >>> len(losses), losses[-1] < losses[0]
+        (20, True)
     """
     from rlshape.data.validation import validate_demos
 

@@ -117,6 +117,39 @@ class PotentialShapingLoss(LossModule):
             gradients to float rounding. ``None`` (default): on; ``False``: TorchRL's code.
         **base_kwargs: passed unchanged to ``base_loss_cls`` (``action_spec``,
             ``policy_noise``, ``loss_function``, ``num_qvalue_nets``, …).
+
+    Examples:
+        TD3 on Reach-2D shaped by a (tiny) flow potential, with k_t decaying
+        linearly from 1 to 0 over 100 steps (§4.4.5):
+
+        >>> from torchrl.data import Bounded
+        >>> from torchrl.objectives import SoftUpdate, TD3Loss
+        >>> from rlshape.envs import expert_demos
+        >>> from rlshape.models import make_critic, make_td3_actor
+        >>> from rlshape.potentials import FlowPotential
+        >>> from rlshape.schedules import LinearDecaySchedule
+        >>> demos = expert_demos("reach2d", 4)
+        >>> phi = FlowPotential(2, 2, num_transforms=1, hidden_features=[16])
+        >>> _ = phi.fit(demos, epochs=2, progress=False)
+        >>> spec = Bounded(-1.0, 1.0, shape=(2,))
+        >>> loss = PotentialShapingLoss(
+        ...     TD3Loss, actor_network=make_td3_actor(2, spec, [32]),
+        ...     qvalue_network=make_critic(2, 2, [32]), potential=phi,
+        ...     scale=LinearDecaySchedule(1.0, start=0, window=100), action_spec=spec)
+        >>> type(loss).__name__, isinstance(loss, TD3Loss)
+        ('ShapedTD3Loss', True)
+        >>> loss.make_value_estimator(gamma=0.95)
+        >>> updater = SoftUpdate(loss, tau=0.005)
+        >>> out = loss(demos[:16])  # the demos are transitions: they carry ("next", ...)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_actor', 'loss_qvalue']
+        >>> loss.set_step(50)
+        >>> loss.scale
+        0.5
+        >>> loss.potential is phi  # frozen, and not among the loss's parameters
+        True
+        >>> any(p is q for p in phi.parameters() for q in loss.parameters())
+        False
     """
 
     def __new__(cls, base_loss_cls: type[LossModule] | None = None, *args: Any, **kwargs: Any):

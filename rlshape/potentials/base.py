@@ -213,8 +213,9 @@ class PotentialBase(TensorDictModuleBase):
 
         An epoch is one pass over the training split (at least one mini-batch).
         ``val_fraction`` of the pairs is held out; if ``patience`` is not None,
-        training stops once the held-out loss has not improved for ``patience``
-        epochs and the best weights are restored. Returns (and stores in
+        training stops once the held-out loss has not improved for ``patience + 1``
+        epochs in a row (``patience`` epochs without improvement are tolerated) and
+        the best weights are restored. Returns (and stores in
         ``self.history``) a dict of per-epoch lists; the potential is left frozen
         (``requires_grad=False``, eval mode).
         """

@@ -63,12 +63,19 @@ class FlowPotential(PotentialBase):
     nothing held out (``val_fraction=0``), patience 10 on the training loss.
 
     Examples:
+        >>> import torch
         >>> from rlshape.envs import expert_demos
         >>> demos = expert_demos("reach2d", 5)
         >>> phi = FlowPotential(2, 2, scale=1.0)
-        >>> history = phi.fit(demos, progress=False)
+        >>> history = phi.fit(demos, epochs=5, progress=False)
+        >>> sorted(history)
+        ['epoch', 'nll', 'train_loss', 'val_loss']
         >>> phi(demos[:3])["potential"].shape
         torch.Size([3, 1])
+        >>> obs, act = demos["observation"][:3], demos["action"][:3]
+        >>> phi.scale = 3.0  # k of eq 4.1, settable after fitting
+        >>> torch.allclose(phi.potential(obs, act), 3.0 * phi.raw(obs, act))
+        True
     """
 
     #: fused.py evaluates this exact class's frozen members as one batched network

@@ -97,6 +97,22 @@ class GANPotential(PotentialBase):
     20 % held out, ``patience=None``: adversarial losses are not monotone, so early
     stopping is off by default; the held-out critic loss is still recorded, and
     ``patience=n`` turns early stopping (with best-state restore) on.
+
+    Examples:
+        >>> from rlshape.envs import expert_demos
+        >>> demos = expert_demos("reach2d", 4)
+        >>> phi = GANPotential(2, 2, hidden_features=[16, 16], scale=2.0)
+        >>> history = phi.fit(demos, epochs=3, progress=False)
+        >>> sorted(history)
+        ['epoch', 'generator_loss', 'grad_penalty', 'train_loss', 'val_loss', 'wasserstein']
+        >>> phi(demos[:3])["potential"].shape
+        torch.Size([3, 1])
+
+        b is the mean of D over the demos (eq 4.2), so the unscaled Φ averages 0 there:
+
+        >>> raw = phi.potential(demos["observation"], demos["action"], scale=None)
+        >>> abs(float(raw.mean())) < 1e-5
+        True
     """
 
     #: fused.py evaluates this exact class's frozen members as one batched network

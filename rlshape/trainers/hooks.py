@@ -50,6 +50,28 @@ class ShapingReplayHook(TrainerHookBase):
 
     Checkpoints store the RL and n-step buffers with ``ReplayBuffer.dump``
     (TensorDict memmap storage); the demo buffers are rebuilt from the demos.
+
+    Examples:
+        With a stand-in for the Trainer that prints what is registered:
+
+        >>> from types import SimpleNamespace
+        >>> from rlshape.data import ShapingReplay
+        >>> from rlshape.envs import make_env
+        >>> trainer = SimpleNamespace(register_op=lambda stage, op: print(stage),
+        ...                           register_module=lambda name, m: print("module:", name))
+        >>> hook = ShapingReplayHook(ShapingReplay(1000, 8, gamma=0.95, nstep=3))
+        >>> hook.register(trainer)
+        batch_process
+        process_optim_batch
+        post_steps
+        module: shaping_replay
+        >>> batch = make_env("reach2d").rollout(10)  # a collected batch, [T] = [10]
+        >>> hook.extend(batch)  # batch_process
+        >>> hook.sample(batch).shape  # process_optim_batch: the critic batch
+        torch.Size([8])
+        >>> hook.end_of_epoch()  # post_steps: Bⁿ cleared (Algorithm 2 line 23)
+        >>> len(hook.replay), len(hook.replay.nstep_buffer)
+        (10, 0)
     """
 
     def __init__(self, replay: Any, *, clear_nstep: bool = True,
@@ -127,6 +149,23 @@ class ScaleScheduleHook(TrainerHookBase):
         unit: ``"frames"`` (the recipes': ``t`` = env steps collected, set once
             per batch before its updates) or ``"optim_steps"`` (``t`` = the
             Trainer's optimisation-step count, set after every step).
+
+    Examples:
+        With stand-ins for the Trainer and for the loss (only its ``set_step`` is
+        used):
+
+        >>> from types import SimpleNamespace
+        >>> trainer = SimpleNamespace(collected_frames=0, _optim_count=0,
+        ...                           register_op=lambda stage, op: print(stage))
+        >>> loss = SimpleNamespace(set_step=lambda t: print("set_step", t))
+        >>> hook = ScaleScheduleHook(loss)
+        >>> hook.register(trainer)
+        pre_optim_steps
+        >>> trainer.collected_frames = 1000
+        >>> hook()
+        set_step 1000
+        >>> ScaleScheduleHook(loss, unit="optim_steps").register(trainer)
+        post_optim
     """
 
     def __init__(self, loss: Any, unit: str = "frames") -> None:
@@ -160,6 +199,20 @@ class BCPretrainHook(TrainerHookBase):
         pretrain: ``() -> Any``, e.g. ``partial(pretrain_bc, actor, demos, ...)``.
         target_updater: a TorchRL target updater whose ``init_()`` copies the
             online weights into the targets, or ``None``.
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> trainer = SimpleNamespace(register_op=lambda stage, op: print(stage),
+        ...                           register_module=lambda name, m: print("module:", name))
+        >>> hook = BCPretrainHook(lambda: print("cloning"))
+        >>> hook.register(trainer)
+        setup
+        module: bc_pretrain
+        >>> hook()
+        cloning
+        >>> hook()  # only once
+        >>> hook.state_dict()
+        {'done': True}
     """
 
     def __init__(self, pretrain: Callable[[], Any], target_updater: Any | None = None) -> None:
@@ -225,7 +278,17 @@ class ReferenceProposalHook(TrainerHookBase):
 
 class TargetUpdateHook(TrainerHookBase):
     """One ``target_updater.step()`` after the optimisation steps of each
-    collected batch (Algorithm 2 lines 20-22)."""
+    collected batch (Algorithm 2 lines 20-22).
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> trainer = SimpleNamespace(register_op=lambda stage, op: print(stage))
+        >>> hook = TargetUpdateHook(SimpleNamespace(step=lambda: print("soft update")))
+        >>> hook.register(trainer)
+        post_steps
+        >>> hook()
+        soft update
+    """
 
     def __init__(self, target_updater: Any) -> None:
         self.target_updater = target_updater
@@ -269,7 +332,7 @@ class LossLogHook(TrainerHookBase):
 
 class EvaluationHook(TrainerHookBase):
     """Deterministic evaluation every ``every`` env steps, one row per
-    evaluation in ``metrics.csv`` (through a :class:`~rlshape.runs.RunRecorder`).
+    evaluation in ``metrics.csv`` (through a :class:`~rlshape.trainers.recorder.RunRecorder`).
 
     At ``batch_process`` — before the batch is stored or learned from — the
     policy that collected it is evaluated when the env steps collected before
