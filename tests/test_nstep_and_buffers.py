@@ -61,6 +61,22 @@ def test_terminal_inside_the_window_stops_bootstrapping():
     assert stock["next", "terminated"].squeeze(-1).tolist() == [False, False, False, False, True]
 
 
+def test_batched_extend_stores_one_row_per_transition():
+    """A [B, T] batch (B envs, time last) gives B·(T − n) n-step rows, each equal to the
+    row the same env's [T] trajectory gives alone."""
+    single = nstep_rb(3)
+    both = torch.stack([episode_data(), episode_data(end=6)], 0)  # [2, 8]
+    rb = make_replay_buffer(100, 4, transform=TerminalAwareMultiStep(3, GAMMA))
+    rb.extend(both)
+    d = rb[:]
+    assert d.shape == (2 * 5,)
+    torch.testing.assert_close(d[:5]["next", "reward"], single["next", "reward"])
+    replay = ShapingReplay(100, 8, gamma=GAMMA, nstep=3)
+    replay.extend(both)
+    assert len(replay) == 16 and len(replay.nstep_buffer) == 10
+    assert replay.sample_critic().shape == (8,)
+
+
 def test_truncation_inside_the_window_still_bootstraps():
     rb = make_replay_buffer(100, 4, transform=TerminalAwareMultiStep(3, GAMMA))
     rb.extend(episode_data(terminated=False))

@@ -37,6 +37,8 @@ class TerminalAwareMultiStep(MultiStepTransform):
 
     Like its parent it keeps the last ``n_steps`` frames of each ``extend`` until
     the next one, and expects the time dimension last (``[T]`` or ``[B, T]``).
+    Unlike it, the output is flat (``[T − n]`` or ``[B·(T − n)]``), one buffer row
+    per transition.
     """
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
@@ -56,7 +58,9 @@ class TerminalAwareMultiStep(MultiStepTransform):
             gamma=self.gamma,
         )
         out = _gather_done_flags(out, total_cat, self.done_keys)
-        return out[..., : -self.n_steps]
+        # one row per transition: a [B, T] batch (B envs) would otherwise be stored as B
+        # rows of T − n steps each, and a sample of the buffer would hold B·(T − n)
+        return out[..., : -self.n_steps].reshape(-1)
 
 
 def _gather_done_flags(
