@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data.postprocs.postprocs import _multi_step_func
-from torchrl.envs.transforms import MultiStepTransform
+
+from rlshape._torchrl import MultiStepWindow
 
 
-class TerminalAwareMultiStep(MultiStepTransform):
+class TerminalAwareMultiStep(MultiStepWindow):
     """``MultiStepTransform`` whose done flags follow the n-step window.
 
     Args:
@@ -41,25 +41,11 @@ class TerminalAwareMultiStep(MultiStepTransform):
     per transition.
     """
 
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
-        # Same as MultiStepTransform._inv_call, plus the done-flag gather below.
-        if not self._validated:
-            self._validate()
-        total_cat = self._append_tensordict(tensordict)
-        if total_cat.shape[-1] <= self.n_steps:
-            return None
-        out = _multi_step_func(
-            total_cat,
-            done_key=self.done_key,
-            done_keys=self.done_keys,
-            reward_keys=self.reward_keys,
-            mask_key=self.mask_key,
-            n_steps=self.n_steps,
-            gamma=self.gamma,
-        )
-        out = _gather_done_flags(out, total_cat, self.done_keys)
-        # one row per transition: a [B, T] batch (B envs) would otherwise be stored as B
-        # rows of T − n steps each, and a sample of the buffer would hold B·(T − n)
+    def finish_window(self, out: TensorDictBase, window: TensorDictBase) -> TensorDictBase:
+        """The done flags gathered at the end of each window; one row per transition:
+        a [B, T] batch (B envs) would otherwise be stored as B rows of T − n steps
+        each, and a sample of the buffer would hold B·(T − n)."""
+        out = _gather_done_flags(out, window, self.done_keys)
         return out[..., : -self.n_steps].reshape(-1)
 
 

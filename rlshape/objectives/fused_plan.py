@@ -21,6 +21,7 @@ from tensordict.utils import NestedKey
 from torch import nn, Tensor
 from torchrl.modules import MLP, TanhModule
 
+from rlshape._torchrl import mlp_reshapes_output, own_tensor_dicts, tanh_squash
 from rlshape.models import Standardized
 
 __all__ = ["MLPPlan", "ActorPlan", "PlainParams", "probe_critic"]
@@ -88,7 +89,7 @@ class MLPPlan:
             norm, net = (names[id(net)], net.clip), net.net
         elif len(module.in_keys) > 1 and not isinstance(net, MLP):
             return None
-        if isinstance(net, MLP) and getattr(net, "_reshape_out", False):
+        if isinstance(net, MLP) and mlp_reshapes_output(net):
             return None
         layers = _flatten(net)
         if not layers or not isinstance(layers[0], nn.Linear):
@@ -170,7 +171,7 @@ class PlainParams:
             owner, name = self.root, ".".join(self.prefix + key)
         else:
             owner, name = self.root.get_submodule(".".join(self.prefix + key[:-1])), key[-1]
-        for d in (owner._parameters, owner._buffers):
+        for d in own_tensor_dicts(owner):
             if name in d:
                 return d, name
         raise KeyError(f"{key} is neither a parameter nor a buffer of {type(self.root).__name__}")
@@ -237,13 +238,7 @@ class ActorPlan:
                 x = step(params, x, copies=False)
                 continue
             _, module, name = step
-            x = x.tanh()
-            if module.clamp:
-                eps = torch.finfo(x.dtype).resolution
-                x = x.clamp(-1 + eps, 1 - eps)
-            if module.non_trivial:  # TanhModule's own affine map onto [low, high]
-                low, high = getattr(module, f"{name}_low"), getattr(module, f"{name}_high")
-                x = low + (high - low) * (x + 1) / 2
+            x = tanh_squash(module, name, x)
         return x
 
 

@@ -21,13 +21,14 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import SACLoss
 
-from rlshape.objectives._compat import keys_as_properties_on_bases
+from rlshape._torchrl import (VMAPPED_CRITIC_CALLS, LossHooks, critic_call,
+                              keys_as_properties_on_bases, replace_critic_call)
 from rlshape.objectives.fused_plan import MLPPlan, _names, probe_critic
 
 __all__ = ["FusedCriticCall", "FusedSACLoss", "fuse_critic_calls"]
 
 #: SACLoss's vmapped critic calls: (attribute, whether the input carries the copy dim)
-SAC_CALLS = (("_vmap_qnetworkN0", False), ("_vmap_qnetwork00", True))
+SAC_CALLS = VMAPPED_CRITIC_CALLS[SACLoss]
 
 
 class FusedCriticCall:
@@ -82,13 +83,13 @@ def fuse_critic_calls(loss: Any, critic: TensorDictModuleBase, prefix: tuple,
     if plan is None or not probe_critic(plan, critic, params[0]):
         return False
     for name, batched in SAC_CALLS:
-        if callable(fn := loss.__dict__.get(name)):
-            object.__setattr__(loss, name, FusedCriticCall(loss, critic, plan, prefix, batched,
-                                                           shared, cache_key, fallback=fn))
+        if (fn := critic_call(loss, name)) is not None:
+            replace_critic_call(loss, name, FusedCriticCall(loss, critic, plan, prefix, batched,
+                                                            shared, cache_key, fallback=fn))
     return True
 
 
-class FusedSACLoss(SACLoss):
+class FusedSACLoss(LossHooks, SACLoss):
     """TorchRL's :class:`~torchrl.objectives.SACLoss` (no potential) whose critic
     copies run as one batched computation (:class:`FusedCriticCall`); same
     constructor (``fused=False``: TorchRL's vmap), losses, parameters and ``forward``."""
@@ -101,8 +102,7 @@ class FusedSACLoss(SACLoss):
         object.__setattr__(self, "fused", bool(fused))
         SACLoss.__init__(self, **kwargs)
 
-    def _make_vmap(self) -> None:
-        super()._make_vmap()
+    def after_make_vmap(self) -> None:
         if self.fused:
             fuse_critic_calls(self, self.qvalue_network, ())
 

@@ -39,7 +39,8 @@ from torch import Tensor
 from torchrl.objectives import TD3Loss
 from torchrl.objectives.utils import distance_loss
 
-from rlshape.objectives._compat import keys_as_properties_on_bases
+from rlshape._torchrl import (detached_critic_params, keys_as_properties_on_bases, priority_weight,
+                              reduce_loss)
 from rlshape.objectives.fused_plan import (ActorPlan, MLPPlan, PlainParams, _names, _td,
                                           probe_critic)
 
@@ -222,7 +223,7 @@ class FusedTD3:
     # -- losses -------------------------------------------------------------------
     def value_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict]:
         plan = self.fused_plan()
-        if plan is None or self._maybe_get_priority_weight(tensordict) is not None:
+        if plan is None or priority_weight(self, tensordict) is not None:
             if (self.__dict__.get("bootstrap_proposal") is not None
                     or self.__dict__.get("return_bound_key") is not None):
                 raise ValueError("a bootstrap proposal or return bound needs the fused TD3 "
@@ -270,22 +271,22 @@ class FusedTD3:
                              loss_function=self.loss_function).sum(0)
         metadata = {"td_error": (current - target).pow(2), "next_state_value": next_value.detach(),
                     "pred_value": current.detach(), "target_value": target.detach()}
-        return self._reduce_loss(loss, tensordict=tensordict, weights=None), metadata
+        return reduce_loss(self, loss, tensordict), metadata
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict]:
         plan = self.fused_plan()
-        if plan is None or self._maybe_get_priority_weight(tensordict) is not None:
+        if plan is None or priority_weight(self, tensordict) is not None:
             return TD3Loss.actor_loss(self, tensordict)
         actor, critic, prefix = plan
         action = actor(self.actor_network_params, tensordict.get(actor.in_key))
         x, inputs = self._critic_inputs(critic, tensordict, action)
-        params = self._params(self._cached_detach_qvalue_network_params, prefix)
+        params = self._params(detached_critic_params(self), prefix)
         q = critic(params[0], x, copies=False)
         phi = self._potential_at(inputs, tensordict.batch_size, None)
         if phi is not None:
             q = q + phi
         q = q.squeeze(-1)
-        loss = self._reduce_loss(-q, tensordict=tensordict, weights=None)
+        loss = reduce_loss(self, -q, tensordict)
         # the other copies only feed the metadata: evaluated when it is read, on a
         # snapshot of their weights taken now (an optimiser step may come first)
         rest = params[1:].clone()

@@ -43,7 +43,9 @@ from torchrl.data import Composite
 from torchrl.objectives import LossModule, SACLoss, TD3Loss
 
 from rlshape.data.buffers import evaluate_potential
-from rlshape.objectives._compat import keys_as_properties_on_bases
+from rlshape._torchrl import (VMAPPED_CRITIC_CALLS, LossHooks, critic_call,
+                              keys_as_properties_on_bases, replace_critic_call,
+                              vmapped_critic_calls)
 from rlshape.objectives.shaped_critic import (
     POTENTIAL_ACTION_KEY,
     PotentialOutsideVmap,
@@ -60,7 +62,7 @@ from rlshape.potentials.base import PotentialBase
 from rlshape.schedules import Schedule, make_schedule
 
 
-class PotentialShapingLoss(LossModule):
+class PotentialShapingLoss(LossHooks, LossModule):
     """TorchRL's TD3 or SAC loss on the MDP shaped by a frozen potential (§4.3).
 
     ``PotentialShapingLoss(TD3Loss, actor_network=..., qvalue_network=...,
@@ -197,7 +199,7 @@ class PotentialShapingLoss(LossModule):
         many = isinstance(qvalue_network, (list, tuple))
         shaped = [ShapedQValue(q, shared, cache_key, potential_keys)
                   for q in (qvalue_network if many else [qvalue_network])]
-        # set before the base __init__, which calls our _make_vmap
+        # set before the base __init__, which builds the vmapped calls (after_make_vmap)
         object.__setattr__(self, "_shared", shared)
         object.__setattr__(self, "cache_key", shaped[0].cache_key)
         object.__setattr__(self, "fused", fused_option(fused, base_loss_cls))
@@ -205,7 +207,7 @@ class PotentialShapingLoss(LossModule):
                                qvalue_network=shaped if many else shaped[0], **base_kwargs)
         for q in shaped:  # Φ's action follows set_keys from now on
             q.loss_keys = self.tensor_keys
-        self._set_in_keys()
+        self.refresh_in_keys()
         _check_potential_inputs(self.qvalue_network, actor_network,
                                 base_kwargs.get("action_spec") or getattr(actor_network, "spec", None))
         _probe_potential(self.qvalue_network, example_data)
@@ -226,26 +228,24 @@ class PotentialShapingLoss(LossModule):
         self._shared.step = int(step)
 
     # -- keys ---------------------------------------------------------------------
-    def _set_in_keys(self) -> None:
+    def filter_in_keys(self, keys: list) -> list:
         """The base loss's in_keys (they include Φ's inputs), less ``cache_key``:
         the cache is optional, and keyword-tensor calls never carry it."""
-        super()._set_in_keys()
-        self._in_keys = [k for k in self._in_keys if k != self.cache_key]
+        return [k for k in keys if k != self.cache_key]
 
     # -- Φ once for all critic copies -----------------------------------------------
-    def _make_vmap(self) -> None:
+    def after_make_vmap(self) -> None:
         """Wrap each vmapped critic call of the base loss so Φ, which has no
         per-copy parameters, is evaluated once outside the vmap
         (:class:`PotentialOutsideVmap`). These are private TorchRL attributes
-        (:data:`VMAPPED_CRITIC_CALLS`); if one is missing, Φ is evaluated inside the
-        vmap (same values, slower) and a RuntimeWarning says so —
+        (:data:`~rlshape._torchrl.VMAPPED_CRITIC_CALLS`); if one is missing, Φ is
+        evaluated inside the vmap (same values, slower) and a RuntimeWarning says so —
         ``tests/test_torchrl_parity.py`` fails on it."""
-        super()._make_vmap()
         if isinstance(self, SACLoss) and self.__dict__.get("fused"):  # one baddbmm per layer
             fuse_critic_calls(self, self.qvalue_network.critic, ("critic",), self._shared,
                               self.cache_key)
         calls = vmapped_critic_calls(self)
-        missing = [name for name, _ in calls if not callable(self.__dict__.get(name))]
+        missing = [name for name, _ in calls if critic_call(self, name) is None]
         if missing:
             warnings.warn(
                 f"torchrl {torchrl.__version__}: {type(self).__mro__[2].__name__} has no "
@@ -253,9 +253,9 @@ class PotentialShapingLoss(LossModule):
                 "critic copies (same values, slower)", RuntimeWarning, stacklevel=2,
             )
         for name, batched_input in calls:
-            fn = self.__dict__.get(name)
-            if callable(fn) and not isinstance(fn, PotentialOutsideVmap):
-                object.__setattr__(self, name, PotentialOutsideVmap(
+            fn = critic_call(self, name)
+            if fn is not None and not isinstance(fn, PotentialOutsideVmap):
+                replace_critic_call(self, name, PotentialOutsideVmap(
                     fn, self.qvalue_network, batched_input))
 
     # -- losses -----------------------------------------------------------------
@@ -268,23 +268,6 @@ class PotentialShapingLoss(LossModule):
 # base loss's (``@dispatch``-decorated) ``forward`` behind ``LossModule.forward``.
 # With it deleted, ShapedTD3Loss.forward is TD3Loss.forward, keyword calls included.
 del PotentialShapingLoss.forward
-
-
-#: (private attribute of the base loss, whether its input carries the copy dim)
-VMAPPED_CRITIC_CALLS: dict[type, tuple[tuple[str, bool], ...]] = {
-    TD3Loss: (("_vmap_qvalue_network00", True),),
-    SACLoss: (("_vmap_qnetworkN0", False), ("_vmap_qnetwork00", True)),  # 00: SAC v1
-}
-
-
-def vmapped_critic_calls(loss: LossModule) -> list[tuple[str, bool]]:
-    """The base loss's vmapped critic calls that :class:`PotentialShapingLoss` wraps."""
-    for base, calls in VMAPPED_CRITIC_CALLS.items():
-        if isinstance(loss, base):
-            if base is SACLoss and getattr(loss, "_version", 2) != 1:
-                calls = calls[:1]
-            return list(calls)
-    return []
 
 
 def _drop(tensordict: TensorDictBase, key: NestedKey) -> TensorDictBase:

@@ -50,6 +50,7 @@ from typing import Any, Callable, Iterator
 from torchrl.checkpoint import GlobalRNGState
 from torchrl.trainers import TrainerHookBase
 
+from rlshape._torchrl import optim_count
 from rlshape.data.integrity import copy_verified, read_json, record_files
 
 CHECKSUMS = "checksums.json"
@@ -79,7 +80,7 @@ def save_checkpoint(trainer: Any, directory: str | Path, *, keep: int = 2,
     name = f"step_{step:09d}"
     stage = directory / f".{name}.stage-{uuid.uuid4().hex}"
     trainer.checkpoint.save(stage, metadata={"collected_frames": step,
-                                             "optim_steps": int(trainer._optim_count)})
+                                             "optim_steps": optim_count(trainer)})
     if extras is not None:
         extras(stage)
     checksums = record_files(stage)

@@ -37,6 +37,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.trainers import TrainerHookBase
 
+from rlshape._torchrl import optim_count
+
 
 class ShapingReplayHook(TrainerHookBase):
     """Feeds a :class:`~rlshape.data.ShapingReplay` from the collector and the
@@ -176,7 +178,7 @@ class ScaleScheduleHook(TrainerHookBase):
         self._trainer: Any = None
 
     def __call__(self) -> None:
-        t = self._trainer.collected_frames if self.unit == "frames" else self._trainer._optim_count
+        t = self._trainer.collected_frames if self.unit == "frames" else optim_count(self._trainer)
         self.loss.set_step(int(t))
 
     def state_dict(self) -> dict[str, Any]:
