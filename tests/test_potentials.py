@@ -380,7 +380,7 @@ def test_gan_with_negatives_peaks_at_the_demo_actions(demos):
     without negatives but in raw action units it passes too, so it checks the option's
     outcome, not that negatives are needed for it. (On PegInsertion-2D one unseeded
     thesis GAN missed the demo actions by a median 1.37; the recipe's seeded ones did
-    not, benchmarks/potential_peaks.py.)"""
+    not, benchmarks/ad_hoc/potential_peaks.py.)"""
     torch.manual_seed(SEED)
     phi = GANPotential(2, 2, **SMALL_GAN, negatives=0.5, action_std_floor=1.0)
     phi.fit(demos, epochs=200, progress=False, seed=SEED)

@@ -16,8 +16,8 @@ definition; the original code used b = 0), so Φ averages 0 on the demos.
 Two opt-in changes to that shape (not in the thesis; their defaults are Algorithm 1
 and eq 4.2 as written). A WGAN critic is only shaped between the data and G's
 samples, so nothing makes D(s, ·) peak at the demonstrated action or flatten far
-from it. On PegInsertion-2D (sub-optimal demos, ``benchmarks/potential_peaks.py``) the
-recipe's GAN potentials of seeds 0–3 peak near the demo action at 80 % of the demo
+from it. On PegInsertion-2D (sub-optimal demos, ``benchmarks/ad_hoc/potential_peaks.py``)
+the recipe's GAN potentials of seeds 0–3 peak near the demo action at 80 % of the demo
 states but have no flat region: k·Φ keeps falling out to the box's edge (−1.2 within
 0.15 of the demo action, −9.7 beyond 1.0), where the flow's is flat at its floor; one
 unseeded fit peaked a median 1.37 away from the demo actions, 3.7 above k·Φ there.

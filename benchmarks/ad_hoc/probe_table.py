@@ -1,6 +1,6 @@
 """Summarise short recipe runs (probes) into one markdown table and a plot.
 
-    python benchmarks/probe_table.py RUN_DIR [RUN_DIR ...] --out benchmarks/results/<name>
+    python benchmarks/ad_hoc/probe_table.py RUN_DIR [RUN_DIR ...] --out benchmarks/results/<name>
 
 For each run folder (a ``recipes/td3_shaping.py`` output with ``metrics.csv`` and
 ``.hydra/``) it copies ``metrics.csv`` and the resolved config to

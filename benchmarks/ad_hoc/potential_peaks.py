@@ -16,7 +16,7 @@ as in the demos), and reports:
 A potential that pulls the actor towards the demonstrations peaks at the demo action
 (distance ≈ 0, max − demo ≈ 0) and falls with distance.
 
-    python benchmarks/potential_peaks.py --task peg2d --quality suboptimal \\
+    python benchmarks/ad_hoc/potential_peaks.py --task peg2d --quality suboptimal \\
         shaping_nf shaping_gan shaping_gan,potential.negatives=0.5 --seeds 0 1
 Writes benchmarks/results/potential_shape/peaks_<task>_<quality>.json.
 """
@@ -30,7 +30,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BINS = [(0.0, 0.15), (0.15, 0.3), (0.3, 0.6), (0.6, 1.0), (1.0, 3.0)]
 
 

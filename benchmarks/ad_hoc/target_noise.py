@@ -13,7 +13,7 @@ and actions a = a_d + d (a random direction, ‖d‖ = ``drift``), this reports
   step of the sparse task costs 1);
 * ``mean`` — mean k·Φ there; ``flat`` — share of draws with ∇ₐΦ = 0 (the floor).
 
-    python benchmarks/target_noise.py --task reach2d shaping_nf shaping_gan --seeds 0 1
+    python benchmarks/ad_hoc/target_noise.py --task reach2d shaping_nf shaping_gan --seeds 0 1
 Writes benchmarks/results/potential_shape/target_noise_<task>_<quality>.json.
 """
 from __future__ import annotations
@@ -62,7 +62,7 @@ def main() -> None:
     parser.add_argument("--clip", type=float, default=0.5, help="TD3 target noise clip")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "potential_shape")
     args = parser.parse_args()
-    result = {"command": "python benchmarks/target_noise.py " + " ".join(sys.argv[1:]),
+    result = {"command": "python benchmarks/ad_hoc/target_noise.py " + " ".join(sys.argv[1:]),
               "task": args.task, "quality": args.quality, "sigma": args.sigma,
               "clip": args.clip, "runs": {}}
     for variant in args.variants:
