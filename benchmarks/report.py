@@ -10,8 +10,8 @@ writes, per task and demo quality, next to ``runs/``:
   dashed flat line over the whole x range);
 * ``<task>_<quality>.md``: per method the seeds, env steps to 90 % eval success
   per seed (the first evaluation with ``eval_success >= 0.9``; "not reached"
-  otherwise), final eval success and return (mean ± std and per seed) and the
-  mean wall time;
+  otherwise), final eval success and return (mean ± std and per seed), the mean
+  (and lowest) eval success over all of each run's evaluations and the mean wall time;
 * ``<task>_<quality>.json`` (the same, aggregated) and ``<task>_<quality>.csv``
   (one row per cell).
 
@@ -162,8 +162,13 @@ def summarize(cells: list[Cell], expected: set[tuple[str, str, str, int]] = froz
         else:
             s = cell.summary
             entry["seeds"].append(seed)
+            successes = [r["eval_success"] for r in cell.rows if "eval_success" in r]
             entry["per_seed"][seed] = {
                 "steps_to_90": steps_to_success(cell.rows),
+                # the run's competence throughout, not only at its end: the mean and the
+                # lowest eval success over all of its evaluations (step 0 included)
+                "mean_eval_success": sum(successes) / len(successes) if successes else None,
+                "min_eval_success": min(successes) if successes else None,
                 "final_eval_success": s.get("final_eval_success"),
                 "final_eval_return": s.get("final_eval_return"),
                 "env_steps": s.get("env_steps"),
@@ -181,6 +186,7 @@ def summarize(cells: list[Cell], expected: set[tuple[str, str, str, int]] = froz
                 return _mean_std([p[name] for p in per_seed if p[name] is not None])
 
             entry["final_eval_success"] = stat("final_eval_success")
+            entry["mean_eval_success"] = stat("mean_eval_success")
             entry["final_eval_return"] = stat("final_eval_return")
             wall = stat("wall_time_s")
             entry["wall_time_s_mean"] = None if wall is None else wall["mean"]
@@ -192,12 +198,15 @@ def markdown_table(group: dict[str, Any]) -> str:
     """The markdown report of one (task, quality) group."""
     lines = [f"# {group['task']}, {group['quality']} demonstrations", "",
              f"Env steps to {SUCCESS_THRESHOLD:.0%} eval success: the first evaluation "
-             f"with eval_success ≥ {SUCCESS_THRESHOLD}. Mean ± std over the finished seeds. "
+             f"with eval_success ≥ {SUCCESS_THRESHOLD}. Mean success over the run: the mean "
+             f"eval success over all of a run's evaluations (its lowest in brackets). "
+             f"Mean ± std over the finished seeds. "
              f"Compute: {group['finished_cells']} finished cells, "
              f"{group['total_wall_time_s'] / 3600:.2f} h wall time summed over cells.",
              "", "| method | seeds | steps to 90 % success (per seed) | final success "
-             "| final success per seed | final return | final return per seed | wall time (s) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| final success per seed | final return | final return per seed "
+             "| mean success over the run per seed (min) | wall time (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     notes = []
     for method, e in group["methods"].items():
         ps = [e["per_seed"][s] for s in e["seeds"]]
@@ -205,11 +214,14 @@ def markdown_table(group: dict[str, Any]) -> str:
                           for p in ps) or "–"
         succ = ", ".join(f"{p['final_eval_success']:.2f}" for p in ps) or "–"
         ret = ", ".join(f"{p['final_eval_return']:.1f}" for p in ps) or "–"
+        run = ", ".join("–" if p["mean_eval_success"] is None else
+                        f"{p['mean_eval_success']:.2f} ({p['min_eval_success']:.1f})"
+                        for p in ps) or "–"
         wall = "–" if e["wall_time_s_mean"] is None else f"{e['wall_time_s_mean']:.0f}"
         seeds = ",".join(map(str, e["seeds"])) or "none"
         lines.append(f"| {e['label']} (`{method}`) | {seeds} | {steps} | "
                      f"{_fmt(e['final_eval_success'])} | {succ} | "
-                     f"{_fmt(e['final_eval_return'], 1)} | {ret} | {wall} |")
+                     f"{_fmt(e['final_eval_return'], 1)} | {ret} | {run} | {wall} |")
         if e["missing"]:
             notes.append(f"- `{method}`: no run folder for seed(s) "
                          f"{', '.join(map(str, e['missing']))}")
@@ -269,7 +281,8 @@ def plot_group(group: dict[str, Any], cells: list[Cell], path: Path) -> None:
 def write_csv(group: dict[str, Any], path: Path) -> None:
     """One row per finished, unfinished or missing cell."""
     fields = ["task", "quality", "method", "seed", "status", "steps_to_90",
-              "final_eval_success", "final_eval_return", "env_steps", "wall_time_s"]
+              "final_eval_success", "final_eval_return", "mean_eval_success",
+              "min_eval_success", "env_steps", "wall_time_s"]
     with open(path, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields, restval="")
         writer.writeheader()

@@ -96,11 +96,15 @@ def test_report_on_handwritten_runs_lists_missing_and_unfinished(tmp_path):
     table = (tmp_path / "peg2d_suboptimal.md").read_text()
     assert "| TD3+Shaping(NF) (`shaping_nf`) | 0,1 | 2000, not reached |" in table
     assert "| BC (`bc`) | 0,1 | 0, 0 |" in table
+    # mean (min) eval success over each run's evaluations: (0 + .4 + 1 + 1) / 4 and
+    # (0 + .4 + .6 + .8) / 4
+    assert "| 0.60 (0.0), 0.45 (0.0) |" in table
     assert "`td3` seed 0: unfinished" in table and "`td3`: no run folder for seed(s) 1" in table
     data = json.loads((tmp_path / "peg2d_suboptimal.json").read_text())
     nf = data["methods"]["shaping_nf"]
     assert nf["final_eval_return"] == {"mean": pytest.approx(-9.5), "std": pytest.approx(2.5)}
     assert nf["reached_90"] == 1 and nf["wall_time_s_mean"] == pytest.approx(10.5)
+    assert nf["mean_eval_success"]["mean"] == pytest.approx(0.525)
     assert data["methods"]["td3"]["seeds"] == [] and data["methods"]["td3"]["missing"] == [1]
     with open(tmp_path / "peg2d_suboptimal.csv") as fh:
         status = {(r["method"], r["seed"]): r["status"] for r in csv.DictReader(fh)}
