@@ -87,6 +87,8 @@ def pretrain_bc(
         demos: demo TensorDict ``[N]`` with ``"observation"`` and ``"action"``.
         epochs: at most this many passes over the demonstrations (Appendix A uses
             2000 with batch 128).
+        batch_size: demo pairs per Adam step (the last batch of an epoch may be smaller).
+        lr: Adam's learning rate.
         criterion: ``"mse"`` (eq 4.13), ``"nll"`` (eq 4.14), or ``"auto"`` (NLL for
             actors with ``get_dist``, MSE otherwise).
         action_low, action_high: the action box, for the NLL's squashing and for
@@ -96,7 +98,11 @@ def pretrain_bc(
             after ``patience`` epochs without a lower held-out loss and the actor
             is left at its best held-out epoch. 0 trains on every pair for
             ``epochs`` epochs.
+        patience: epochs without a lower held-out loss before stopping (only with
+            ``val_fraction > 0``).
         progress: show a tqdm progress bar.
+        seed: seeds the held-out split and the batch order (a generator of its own,
+            torch's global RNG untouched); ``None`` uses torch's global RNG.
 
     The demos are validated first (:func:`rlshape.data.validate_demos`, against the
     actor's input width, action width and action box); a bad set raises
