@@ -127,10 +127,10 @@ hydra:
     - hydra.sweep.subdir=${env.name}/${demos.quality}/${method_name}/seed${seed}
     - hydra.mode=MULTIRUN
     task:
-    - env=fetch-pick-place
-    - method=td3
+    - env=peg3d
+    - method=shaping_nf_ref
     - demos.quality=suboptimal
-    - seed=0
+    - seed=1
     - skip_done=true
     - progress=false
     - checkpoint.every=20000
@@ -138,7 +138,7 @@ hydra:
   job:
     name: td3_shaping
     chdir: false
-    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=fetch-pick-place,method=td3,progress=false,resume=true,seed=0,skip_done=true
+    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=peg3d,method=shaping_nf_ref,progress=false,resume=true,seed=1,skip_done=true
     id: ???
     num: ???
     config_name: td3_shaping
@@ -152,12 +152,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/wt_aa8ca48
+    cwd: /work/wt_d089070
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/wt_aa8ca48/recipes/config
+    - path: /work/wt_d089070/recipes/config
       schema: file
       provider: main
     - path: ''
@@ -165,8 +165,8 @@ hydra:
       provider: schema
     output_dir: ???
     choices:
-      method: td3
-      env: fetch-pick-place
+      method: shaping_nf_ref
+      env: peg3d
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default
@@ -178,10 +178,10 @@ hydra:
       hydra/output: default
   verbose: false
 env:
-  name: fetch-pick-place
+  name: peg3d
   kwargs: {}
   horizon: 40
-  gamma: 0.95
+  gamma: 0.975
   optimal_return: null
   total_frames: 160000
   init_random_frames: 0
@@ -191,8 +191,8 @@ env:
   eval_every: 4000
   eval_episodes: 10
   demo_episodes: 50
-method_name: td3
-seed: 0
+method_name: shaping_nf_ref
+seed: 1
 device: auto
 threads: auto
 progress: false
@@ -212,7 +212,7 @@ demos:
   path: null
   minari: null
 potential:
-  kind: none
+  kind: nf
   ensemble: 2
   scale: auto
   auto_scale_rule: gradient
@@ -231,7 +231,7 @@ potential:
   decay_start: null
   decay_window: null
 bc:
-  epochs: 0
+  epochs: 2000
   batch_size: 128
   lr: 0.001
   val_fraction: 0.1
@@ -246,19 +246,19 @@ td3:
   - 256
   - 256
   - 256
-  critic_init: auto
+  critic_init: pessimistic
   return_bound: none
   critic_layer_norm: false
   obs_norm: true
-  actor_lr: auto
+  actor_lr: 0.0001
   critic_lr: 0.001
   tau: 0.05
-  target_update: auto
+  target_update: step
   policy_delay: 2
   critic_warmup: 0
   bc_lambda: null
   q_filter: false
-  proposal: auto
+  proposal: bc
   proposal_rule: confident
   policy_noise: 0.2
   noise_clip: 0.5
