@@ -38,6 +38,7 @@ PRIVATE_NAMES: tuple[tuple[str, str, str], ...] = (
     ("TD3Loss", "_vmap_qvalue_network00", "Φ evaluated once outside the vmap"),
     ("SACLoss", "_vmap_qnetworkN0", "Φ outside the vmap; fused SAC critic calls"),
     ("SACLoss", "_vmap_qnetwork00", "the same, SAC v1"),
+    ("SACLoss", "_version", "which of the two SAC calls exist (vmapped_critic_calls)"),
     ("MLP", "_reshape_out", "fused networks skip MLPs that reshape their output"),
     ("TanhModule", "non_trivial, clamp, <out_key>_low/_high", "fused deterministic actor"),
     ("TensorDictParams", "_parameters, _buffers", "PlainParams reads weights without lookups"),

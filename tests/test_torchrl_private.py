@@ -79,6 +79,7 @@ def test_sac_vmapped_calls_are_cached_where_we_look():
     spec = Bounded(-1.0, 1.0, shape=(2,))
     loss = SACLoss(actor_network=make_sac_actor(3, spec, [8]), qvalue_network=make_critic(3, 2, [8]),
                    action_spec=spec)
+    assert hasattr(loss, "_version"), "SACLoss no longer records its version in _version"
     for name, _ in _torchrl.vmapped_critic_calls(loss):
         assert _torchrl.critic_call(loss, name) is not None, f"SACLoss has no {name}"
 

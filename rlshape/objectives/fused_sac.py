@@ -21,15 +21,11 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import SACLoss
 
-from rlshape._torchrl import (VMAPPED_CRITIC_CALLS, LossHooks, critic_call,
-                              keys_as_properties_on_bases, replace_critic_call)
+from rlshape._torchrl import (LossHooks, critic_call, keys_as_properties_on_bases,
+                              replace_critic_call, vmapped_critic_calls)
 from rlshape.objectives.fused_plan import MLPPlan, _names, probe_critic
 
 __all__ = ["FusedCriticCall", "FusedSACLoss", "fuse_critic_calls"]
-
-#: SACLoss's vmapped critic calls: (attribute, whether the input carries the copy dim)
-SAC_CALLS = VMAPPED_CRITIC_CALLS[SACLoss]
-
 
 class FusedCriticCall:
     """``(tensordict, params) -> {state_action_value}`` for all critic copies at once.
@@ -82,7 +78,7 @@ def fuse_critic_calls(loss: Any, critic: TensorDictModuleBase, prefix: tuple,
     params = params.get(prefix) if prefix else params
     if plan is None or not probe_critic(plan, critic, params[0]):
         return False
-    for name, batched in SAC_CALLS:
+    for name, batched in vmapped_critic_calls(loss):
         if (fn := critic_call(loss, name)) is not None:
             replace_critic_call(loss, name, FusedCriticCall(loss, critic, plan, prefix, batched,
                                                             shared, cache_key, fallback=fn))
