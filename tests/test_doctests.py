@@ -1,24 +1,39 @@
-"""The ``>>>`` examples in rlshape's docstrings run and print what they show."""
+"""rlshape's docstring examples: there are enough of them, on the public API.
+
+The examples themselves run as doctests in the README's test command
+(``python -m pytest -q --doctest-modules rlshape tests``); this module checks that
+they exist where users look for them and that the command keeps running them.
+"""
 from __future__ import annotations
 
-import doctest
-import importlib
+import re
 from pathlib import Path
 
-import pytest
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "rlshape"
 
-PACKAGE = Path(__file__).resolve().parents[1] / "rlshape"
-MODULES = sorted(
-    ".".join(p.relative_to(PACKAGE.parent).with_suffix("").parts)
-    for p in PACKAGE.rglob("*.py") if ">>>" in p.read_text())
+
+def _example_lines() -> dict[str, int]:
+    return {str(p.relative_to(ROOT)): p.read_text().count(">>> ")
+            for p in PACKAGE.rglob("*.py") if ">>> " in p.read_text()}
 
 
 def test_there_are_examples():
-    assert len(MODULES) >= 3
+    lines = _example_lines()
+    assert len(lines) >= 3 and sum(lines.values()) >= 30, lines
 
 
-@pytest.mark.parametrize("name", MODULES)
-def test_docstring_examples(name, monkeypatch):
-    monkeypatch.setenv("RL_WARNINGS", "False")
-    result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
-    assert result.failed == 0, f"{result.failed} of {result.attempted} examples failed in {name}"
+def test_public_entry_points_have_examples():
+    lines = _example_lines()
+    for module in ["rlshape/potentials/flow.py", "rlshape/potentials/gan.py",
+                   "rlshape/potentials/ensemble.py", "rlshape/objectives/shaping.py",
+                   "rlshape/envs/__init__.py"]:
+        assert lines.get(module, 0) > 0, f"{module} has no >>> example"
+
+
+def test_readme_test_command_runs_the_doctests():
+    readme = (ROOT / "README.md").read_text()
+    ci = (ROOT / ".ci" / "run").read_text()
+    command = re.search(r"python -m pytest -q[^\n`]*", readme).group(0)
+    assert "--doctest-modules rlshape" in command
+    assert command in ci
