@@ -58,6 +58,14 @@ RECIPE = ROOT / "recipes" / "td3_shaping.py"
 METHOD_CONFIGS = ROOT / "recipes" / "config" / "method"
 SUBDIR = "${env.name}/${demos.quality}/${method_name}/seed${seed}"
 ENTRY_FLAG = "--recipe-entry"
+
+
+def default_out() -> Path:
+    """``$RLSHAPE_RUNS/sample_efficiency`` (``RLSHAPE_RUNS`` defaults to ``~/rlshape_runs``)."""
+    return Path(os.environ.get("RLSHAPE_RUNS", Path.home() / "rlshape_runs")).expanduser() / \
+        "sample_efficiency"
+
+
 PICKLE_ERROR = "Could not pickle the task"
 Cell = tuple[str, str, str, int]  # (task, quality, method, seed)
 
@@ -253,8 +261,12 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     parser.add_argument("--launcher", default="auto",
                         help="hydra launcher: auto (joblib if installed, else basic), joblib, "
                              "basic, submitit_slurm, submitit_local")
-    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" /
-                        "sample_efficiency", help="output folder (runs/ and the reports)")
+    parser.add_argument("--out", type=Path, default=default_out(),
+                        help="output folder (runs/ and the reports); default: "
+                             "$RLSHAPE_RUNS/sample_efficiency, with RLSHAPE_RUNS=~/rlshape_runs "
+                             "unless set: raw run folders (checkpoints, actors) stay outside the "
+                             "repository. Pass --out benchmarks/results/<name> for a result you "
+                             "commit (only summary.json, metrics.csv and the reports)")
     parser.add_argument("--checkpoint-every", type=int, default=20000, metavar="STEPS",
                         help="each cell checkpoints every STEPS env steps (and on SIGTERM) and "
                              "an interrupted cell resumes from its checkpoint; 0: no checkpoints, "

@@ -220,3 +220,14 @@ def test_peg2d_trajectories_figure(tmp_path):
     assert nf["steps"] == 10 and len(nf["x"]) == 11 and -10.0 <= nf["return"] <= 0.0
     assert (tmp_path / "peg2d_suboptimal_trajectories.png").stat().st_size > 0
     assert json.loads((tmp_path / "peg2d_suboptimal_trajectories.json").read_text())["runs"]
+
+
+def test_default_out_is_outside_the_repository(monkeypatch, tmp_path):
+    spec = importlib.util.spec_from_file_location("se_default_out", BENCH / "sample_efficiency.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.delenv("RLSHAPE_RUNS", raising=False)
+    assert not module.default_out().resolve().is_relative_to(BENCH.parent.resolve())
+    monkeypatch.setenv("RLSHAPE_RUNS", str(tmp_path))
+    assert module.default_out() == tmp_path / "sample_efficiency"
+    assert module.parse_args([])[0].out == tmp_path / "sample_efficiency"
