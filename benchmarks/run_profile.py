@@ -75,10 +75,12 @@ def compose(env: str, steps: int, extra: list[str]):
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
+    from rlshape.config import rename_overrides
+
     with initialize_config_dir(str(ROOT / "recipes" / "config"), version_base="1.3"):
         return hydra_compose("td3_shaping", overrides=[
             f"env={env}", f"env.total_frames={steps}", "progress=false",
-            "logger.backends=csv", "overwrite=true", *extra])
+            "logger.backends=csv", "overwrite=true", *rename_overrides(extra)])
 
 
 def raw_env_seconds(env: Any, steps: int) -> tuple[float, str]:

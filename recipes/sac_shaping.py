@@ -14,9 +14,12 @@ thesis left SAC + shaping as future work.
 """
 from __future__ import annotations
 
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
+from rlshape.config import rename_overrides
 from rlshape.trainers.recorder import finished_summary
 from rlshape.trainers import make_shaping_trainer
 
@@ -35,4 +38,5 @@ def main(cfg: DictConfig) -> dict:
 
 
 if __name__ == "__main__":
+    sys.argv[1:] = rename_overrides(sys.argv[1:])  # the old flat key names keep working
     main()

@@ -5,7 +5,7 @@
     python recipes/td3_shaping.py method=td3_bc_1e-4    # a baseline preset (recipes/config/method/)
     python recipes/td3_shaping.py potential.kind=none   # TD3 + BC-init baseline
     python recipes/td3_shaping.py potential.kind=none bc.epochs=0   # plain TD3
-    python recipes/td3_shaping.py potential.kind=none td3.bc_lambda=0.01 [td3.q_filter=true]
+    python recipes/td3_shaping.py potential.kind=none method.bc_lambda=0.01 [method.q_filter=true]
                                                         # TD3+BC(λ) (+ Q-filter), eq 5.1
     python recipes/td3_shaping.py env=peg3d seed=1 potential.scale=2
     python recipes/td3_shaping.py checkpoint.every=2000 hydra.run.dir=runs/a   # checkpoints;
@@ -23,9 +23,12 @@ updates, periodic deterministic evaluation, checkpoints every
 """
 from __future__ import annotations
 
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
+from rlshape.config import rename_overrides
 from rlshape.trainers.recorder import finished_summary
 from rlshape.trainers import make_shaping_trainer
 
@@ -46,4 +49,5 @@ def main(cfg: DictConfig) -> dict:
 
 
 if __name__ == "__main__":
+    sys.argv[1:] = rename_overrides(sys.argv[1:])  # the old flat key names keep working
     main()

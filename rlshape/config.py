@@ -16,19 +16,111 @@ reported in one ``ValueError`` that names the key, its value and what is allowed
 
 The env and method *config groups* are checked by Hydra itself, which lists the
 available options.
+
+**Layout by concern.** ``potential.fit.*`` are the potential's fitting options,
+``potential.auto_scale.*`` how ``potential.scale=auto`` picks k, ``method.*`` the
+baselines' options (TD3+BC(λ) and its Q-filter, set by the method presets) and
+``experimental.*`` the measured options that are off by default and not in the
+thesis. The flat names of earlier versions (``potential.epochs``,
+``td3.bc_lambda``, ...) keep working on the command line: the recipes pass their
+arguments through :func:`rename_overrides`, which maps each :data:`ALIASES` key to
+its new place.
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+import re
+from typing import Any, Callable, Sequence
 
 import torch
 
 POTENTIAL_KINDS: tuple[str, ...] = ("nf", "flow", "gan", "none")
-#: what ``potential.scale=auto`` uses where a config lacks the key (the values of
-#: ``recipes/config/td3_shaping.yaml``; read by validation and by the fit alike)
-AUTO_SCALE_DEFAULTS: dict[str, Any] = {"auto_scale_rule": "gradient",
-                                       "auto_scale_gradient": 1.0, "auto_scale_target": 0.2}
+
+#: the flat key names of earlier versions → their place in the grouped config; the
+#: recipes accept the old names on the command line (:func:`rename_overrides`)
+ALIASES: dict[str, str] = {
+    **{f"potential.{k}": f"potential.fit.{k}" for k in (
+        "epochs", "grad_penalty", "val_fraction", "action_smoothing",
+        "observation_smoothing", "action_std_floor", "offset_margin")},
+    **{f"potential.auto_scale_{k}": f"potential.auto_scale.{k}"
+       for k in ("rule", "gradient", "target")},
+    **{f"potential.{k}": f"experimental.{k}"
+       for k in ("negatives", "floor_margin", "compute_dtype", "distill")},
+    "td3.bc_lambda": "method.bc_lambda", "td3.q_filter": "method.q_filter",
+    "td3.critic_warmup": "experimental.critic_warmup",
+    "td3.return_bound": "experimental.return_bound",
+    "td3.critic_layer_norm": "experimental.critic_layer_norm",
+    "sac.critic_layer_norm": "experimental.critic_layer_norm",
+}
+
+#: the value of an optional key where a config lacks it (the values of
+#: ``recipes/config/td3_shaping.yaml``; read through :func:`setting` by the
+#: validation and by the code that builds the run alike)
+DEFAULTS: dict[str, Any] = {
+    "potential.auto_scale.rule": "gradient", "potential.auto_scale.gradient": 1.0,
+    "potential.auto_scale.target": 0.2,
+    **{f"potential.fit.{k}": None for k in (
+        "epochs", "grad_penalty", "val_fraction", "action_smoothing",
+        "observation_smoothing", "action_std_floor", "offset_margin")},
+    "method.bc_lambda": None, "method.q_filter": False,
+    "experimental.negatives": None, "experimental.floor_margin": None,
+    "experimental.compute_dtype": None, "experimental.distill": False,
+    "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
+    "experimental.return_bound": "none",
+}
+
+
+def setting(cfg: Any, key: str) -> Any:
+    """``cfg``'s value at the dotted ``key``, or :data:`DEFAULTS`' where it has none
+    (e.g. ``method.bc_lambda`` in the SAC recipe, which has no baselines)."""
+    present, value = _lookup(cfg, key)
+    if present:
+        return value
+    if key not in DEFAULTS:
+        raise KeyError(f"the config has no {key!r} and there is no default for it")
+    return DEFAULTS[key]
+
+
+_OVERRIDE = re.compile(r"^(\+{0,2}|~)([A-Za-z_][\w.]*)(=.*)?$", re.S)
+
+
+def regroup_config(cfg: Any) -> Any:
+    """A copy of ``cfg`` (a dict or OmegaConf config) with every key at an old flat
+    place (:data:`ALIASES`, e.g. ``potential.epochs``, ``td3.bc_lambda``) moved to its
+    new one; a config already in the grouped layout comes back unchanged. Reads
+    configs written by earlier versions, e.g. a run's ``summary.json``."""
+    from omegaconf import OmegaConf
+
+    tree = OmegaConf.to_container(cfg, resolve=False) if OmegaConf.is_config(cfg) else \
+        OmegaConf.to_container(OmegaConf.create(dict(cfg)), resolve=False)
+    for old, new in ALIASES.items():
+        head, _, leaf = old.rpartition(".")
+        node = tree.get(head) if isinstance(tree, dict) else None
+        if not isinstance(node, dict) or leaf not in node:
+            continue
+        value = node.pop(leaf)
+        target = tree
+        *parents, last = new.split(".")
+        for part in parents:
+            target = target.setdefault(part, {})
+        target.setdefault(last, value)
+    return OmegaConf.create(tree)
+
+
+def rename_overrides(overrides: Sequence[str]) -> list[str]:
+    """Command-line overrides with every old key name (:data:`ALIASES`) replaced by
+    its new one, e.g. ``potential.epochs=50`` → ``potential.fit.epochs=50`` and
+    ``+potential.distill=true`` → ``experimental.distill=true`` (the key exists
+    now). Anything else — flags, groups, ``hydra.*`` — is returned unchanged."""
+    out = []
+    for arg in overrides:
+        match = _OVERRIDE.match(arg)
+        if match is None or match.group(2) not in ALIASES:
+            out.append(arg)
+            continue
+        prefix, key, value = match.group(1), ALIASES[match.group(2)], match.group(3) or ""
+        out.append(("~" if prefix == "~" else "") + key + value)
+    return out
 
 
 #: TorchRL logger names the recipes accept in ``logger.backends``
@@ -87,13 +179,12 @@ _ALGO = {  # keys of the td3 / sac sections (each checked where the section has 
     "gamma": interval(0, 1, open_low=True, open_high=True),
     "tau": interval(0, 1, open_low=True),
     "batch_size": count(1), "demo_batch_size": count(0), "buffer_size": count(1),
-    "nstep_buffer_size": count(1), "policy_delay": count(1), "critic_warmup": count(0),
+    "nstep_buffer_size": count(1), "policy_delay": count(1),
     "actor_lr": (lambda v: v == "auto" or (_number(v) and v > 0), "a number > 0 or auto"),
     "critic_lr": positive(), "alpha_lr": positive(),
     "alpha_init": positive(), "policy_noise": at_least_zero(), "noise_clip": at_least_zero(),
     "exploration_noise": at_least_zero(), "random_action_prob": interval(0, 1),
-    "bc_lambda": optional(at_least_zero()), "q_filter": flag(), "fixed_alpha": flag(),
-    "obs_norm": flag(), "critic_layer_norm": flag(), "nstep_clear": flag(),
+    "fixed_alpha": flag(), "obs_norm": flag(), "nstep_clear": flag(),
     "hidden": (_hidden_ok, "a non-empty list of layer widths >= 1"),
 }
 #: one rule per config key: (check, what is allowed)
@@ -110,16 +201,20 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "demos.episodes": count(1), "demos.noise": at_least_zero(),
     "potential.ensemble": count(1),
     "potential.scale": (_scale_ok, "a number >= 0 or auto"),
-    "potential.auto_scale_target": positive(), "potential.grad_penalty": optional(at_least_zero()),
-    "potential.epochs": optional(count(1)), "potential.val_fraction": optional(
+    "potential.auto_scale.target": positive(), "potential.auto_scale.gradient": positive(),
+    "potential.fit.grad_penalty": optional(at_least_zero()),
+    "potential.fit.epochs": optional(count(1)), "potential.fit.val_fraction": optional(
         interval(0, 1, open_high=True)),
-    "potential.action_smoothing": optional(at_least_zero()),
-    "potential.observation_smoothing": optional(at_least_zero()),
-    "potential.negatives": optional(interval(0, 1)),
-    "potential.floor_margin": optional(at_least_zero()),
-    "potential.action_std_floor": optional(positive()),
-    "potential.offset_margin": optional(at_least_zero()),
+    "potential.fit.action_smoothing": optional(at_least_zero()),
+    "potential.fit.observation_smoothing": optional(at_least_zero()),
+    "potential.fit.action_std_floor": optional(positive()),
+    "potential.fit.offset_margin": optional(at_least_zero()),
     "potential.decay_start": optional(count(0)), "potential.decay_window": optional(count(1)),
+    "method.bc_lambda": optional(at_least_zero()), "method.q_filter": flag(),
+    "experimental.negatives": optional(interval(0, 1)),
+    "experimental.floor_margin": optional(at_least_zero()),
+    "experimental.distill": flag(), "experimental.critic_warmup": count(0),
+    "experimental.critic_layer_norm": flag(),
     "bc.epochs": count(0), "bc.batch_size": count(1), "bc.lr": positive(),
     "bc.val_fraction": interval(0, 1, open_high=True), "bc.patience": count(1),
     "bc.only": flag(),
@@ -209,13 +304,13 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     algorithm section, ``td3`` or ``sac``; the keys it lacks are not checked.
     Besides :func:`range_problems`: ``env.name`` is a task and ``potential.kind``
     a potential (the valid names are listed); ``1 <= nstep <= env.horizon``; the
-    demo batch of the actor update (used with a potential or ``td3.bc_lambda``)
+    demo batch of the actor update (used with a potential or ``method.bc_lambda``)
     is not above ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in
     ``[0, 1)``; ``td3.target_update`` is ``epoch``, ``step`` or ``auto``;
-    ``potential.auto_scale_rule`` is ``drop`` or ``gradient`` and
-    ``auto_scale_gradient`` > 0; ``bc.only`` and ``td3.proposal=bc`` have BC
-    epochs; ``td3.critic_init``, ``return_bound`` and ``proposal_rule`` are
-    among their choices.
+    ``potential.auto_scale.rule`` is ``drop`` or ``gradient``; ``bc.only`` and
+    ``td3.proposal=bc`` have BC epochs; ``td3.critic_init``,
+    ``experimental.return_bound`` and ``td3.proposal_rule`` are among their
+    choices, and the TD3-only options are not set for SAC.
     """
     from rlshape.envs import TASK_NAMES
     from rlshape.objectives.proposals import PROPOSALS, SELECTION_RULES
@@ -229,20 +324,17 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     if kind is not None and kind not in POTENTIAL_KINDS:
         problems.append(f"potential.kind={kind!r} is not a potential; valid: "
                         f"{', '.join(POTENTIAL_KINDS)}")
-    rule = cfg.potential.get("auto_scale_rule", AUTO_SCALE_DEFAULTS["auto_scale_rule"])
+    rule = setting(cfg, "potential.auto_scale.rule")
     if rule not in AUTO_SCALE_RULES:
-        problems.append(f"potential.auto_scale_rule={rule!r} must be "
+        problems.append(f"potential.auto_scale.rule={rule!r} must be "
                         + " or ".join(repr(r) for r in AUTO_SCALE_RULES))
-    slope = cfg.potential.get("auto_scale_gradient", AUTO_SCALE_DEFAULTS["auto_scale_gradient"])
-    if not _number(slope) or not slope > 0:
-        problems.append(f"potential.auto_scale_gradient={slope!r} must be a number > 0")
     algo = "td3" if "td3" in cfg else "sac"
     section = cfg[algo]
     horizon = cfg.env.get("horizon")
     if _integer(section.nstep) and _integer(horizon) and not 1 <= section.nstep <= horizon:
         problems.append(f"{algo}.nstep={section.nstep} must be between 1 and the episode "
                         f"length env.horizon={horizon}")
-    uses_demos = kind not in (None, "none") or section.get("bc_lambda") is not None
+    uses_demos = kind not in (None, "none") or setting(cfg, "method.bc_lambda") is not None
     batch = section.demo_batch_size
     if _integer(batch) and (batch < 0 or (uses_demos and num_demo_pairs is not None
                                           and batch > num_demo_pairs)):
@@ -259,12 +351,18 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     init = section.get("critic_init", "default")
     if init not in ("auto", "default", "pessimistic"):
         problems.append(f"{algo}.critic_init={init!r} must be 'auto', 'default' or 'pessimistic'")
-    bound = section.get("return_bound", "none")
+    bound = setting(cfg, "experimental.return_bound")
     if bound not in ("auto", "demos", "none"):
-        problems.append(f"{algo}.return_bound={bound!r} must be 'auto', 'demos' or 'none'")
+        problems.append(f"experimental.return_bound={bound!r} must be 'auto', 'demos' or 'none'")
+    elif bound != "none" and algo != "td3":
+        problems.append(f"experimental.return_bound={bound!r} is a TD3 option; use none")
     elif bound == "demos" and not section.get("demo_critic_fraction"):
-        problems.append(f"{algo}.return_bound=demos needs demo transitions in the critic "
+        problems.append(f"experimental.return_bound=demos needs demo transitions in the critic "
                         f"batches ({algo}.demo_critic_fraction > 0)")
+    if algo != "td3" and (setting(cfg, "method.bc_lambda") is not None
+                          or setting(cfg, "method.q_filter")):
+        problems.append("method.bc_lambda / method.q_filter (TD3+BC(λ), eq 5.1) are TD3 "
+                        "baselines; the SAC recipe has none")
     proposal = section.get("proposal", "none") if algo == "td3" else "none"
     if proposal not in PROPOSALS:
         problems.append(f"td3.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")
@@ -283,5 +381,5 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
         raise ValueError("inconsistent config:\n  " + "\n  ".join(dict.fromkeys(problems)))
 
 
-__all__ = ["AUTO_SCALE_DEFAULTS", "POTENTIAL_KINDS", "RANGES", "device_problem",
-           "range_problems", "validate_config"]
+__all__ = ["ALIASES", "DEFAULTS", "POTENTIAL_KINDS", "RANGES", "device_problem",
+           "range_problems", "regroup_config", "rename_overrides", "setting", "validate_config"]

@@ -2,7 +2,8 @@
 
 * :mod:`rlshape.runtime`: :func:`select_device`, :func:`apply_threads`,
   :func:`seed_everything`;
-* :mod:`rlshape.config`: :func:`validate_config` and the config's known values;
+* :mod:`rlshape.config`: :func:`validate_config`, :func:`setting` and the config's
+  defaults;
 * :mod:`rlshape.tasks`: the task's env and demos (:func:`make_task`,
   :func:`load_task_demos`);
 * :mod:`rlshape.trainers.potential_part`: :func:`fit_potential_from_config`,
@@ -10,7 +11,7 @@
 * :mod:`rlshape.trainers.recorder`: the run's records (:class:`RunRecorder`,
   :func:`finished_summary`, :func:`clear_partial_run`, :func:`plot_learning_curve`).
 """
-from rlshape.config import AUTO_SCALE_DEFAULTS, POTENTIAL_KINDS, validate_config
+from rlshape.config import DEFAULTS, POTENTIAL_KINDS, setting, validate_config
 from rlshape.runtime import apply_threads, seed_everything, select_device
 from rlshape.tasks import Task, describe_demos, load_task_demos, make_task
 from rlshape.trainers.potential_part import fit_potential_from_config, schedule_from_config
@@ -22,7 +23,8 @@ from rlshape.trainers.recorder import (
     plot_learning_curve,
 )
 
-__all__ = ["AUTO_SCALE_DEFAULTS", "PARTIAL_OUTPUTS", "POTENTIAL_KINDS", "RunRecorder", "Task",
+__all__ = ["DEFAULTS", "PARTIAL_OUTPUTS", "POTENTIAL_KINDS", "RunRecorder", "Task",
            "apply_threads", "clear_partial_run", "describe_demos", "fit_potential_from_config",
            "finished_summary", "load_task_demos", "make_task", "plot_learning_curve",
-           "schedule_from_config", "seed_everything", "select_device", "validate_config"]
+           "schedule_from_config", "seed_everything", "select_device", "setting",
+           "validate_config"]

@@ -25,7 +25,7 @@ def _cfg(algo: str = "td3", **sections) -> OmegaConf:
         "env": {"name": "reach2d", "horizon": 20},
         "potential": {"kind": "nf"},
         algo: {"nstep": 1, "demo_batch_size": 128,
-               **({"demo_critic_fraction": 0.25, "bc_lambda": None} if algo == "td3" else {})},
+               **({"demo_critic_fraction": 0.25} if algo == "td3" else {})},
     }
     return OmegaConf.merge(base, sections)
 
@@ -51,12 +51,17 @@ def test_consistent_config_passes(algo):
     ("td3", {"td3": {"demo_critic_fraction": -0.1}}, "td3.demo_critic_fraction=-0.1"),
     ("td3", {"td3": {"target_update": "cycle"}}, "td3.target_update='cycle' must be 'epoch', 'step' or 'auto'"),
     ("td3", {"bc": {"only": True, "epochs": 0}}, "bc.only=true needs bc.epochs > 0"),
-    ("td3", {"potential": {"auto_scale_rule": "slope"}},
-     "potential.auto_scale_rule='slope' must be 'drop' or 'gradient'"),
-    ("td3", {"potential": {"auto_scale_gradient": 0}},
-     "potential.auto_scale_gradient=0 must be a number > 0"),
+    ("td3", {"potential": {"auto_scale": {"rule": "slope"}}},
+     "potential.auto_scale.rule='slope' must be 'drop' or 'gradient'"),
+    ("td3", {"potential": {"auto_scale": {"gradient": 0}}},
+     "potential.auto_scale.gradient=0 must be a number > 0"),
+    ("td3", {"potential": {"fit": {"epochs": 0}}}, "potential.fit.epochs=0 must be null or an integer >= 1"),
+    ("td3", {"method": {"bc_lambda": -1}}, "method.bc_lambda=-1 must be null or a number >= 0"),
+    ("td3", {"experimental": {"return_bound": "mc"}}, "experimental.return_bound='mc' must be"),
+    ("sac", {"method": {"bc_lambda": 0.1}}, "method.bc_lambda / method.q_filter (TD3+BC(λ), eq 5.1) are TD3 baselines"),
     ("td3", {"td3": {"obs_norm": "demos"}}, "td3.obs_norm='demos' must be true or false"),
-    ("sac", {"sac": {"critic_layer_norm": 1}}, "sac.critic_layer_norm=1 must be true or false"),
+    ("sac", {"experimental": {"critic_layer_norm": 1}},
+     "experimental.critic_layer_norm=1 must be true or false"),
 ])
 def test_inconsistent_config_is_refused(algo, override, message):
     with pytest.raises(ValueError, match=re.escape(message)):
@@ -74,7 +79,7 @@ def test_demo_batch_is_free_when_the_actor_uses_no_demos():
     # plain TD3 / BC-init: the actor update draws no demo states
     validate_config(_cfg(potential={"kind": "none"}, td3={"demo_batch_size": 128}), 10)
     with pytest.raises(ValueError, match="demo_batch_size"):  # TD3+BC(λ) does
-        validate_config(_cfg(potential={"kind": "none"}, td3={"bc_lambda": 0.01}), 10)
+        validate_config(_cfg(potential={"kind": "none"}, method={"bc_lambda": 0.01}), 10)
 
 
 @pytest.mark.parametrize("recipe", ["td3_shaping", "sac_shaping"])
@@ -103,3 +108,47 @@ def test_recipe_refuses_a_bad_value_before_fitting(tmp_path):
     assert proc.returncode != 0
     assert "td3.nstep=25 must be between 1 and the episode length env.horizon=20" in proc.stderr
     assert not (tmp_path / "metrics.csv").exists()
+
+
+def test_old_flat_key_names_are_renamed_on_the_command_line():
+    from rlshape.config import ALIASES, rename_overrides
+
+    assert rename_overrides(["potential.epochs=5", "+potential.distill=true",
+                             "td3.bc_lambda=0.1,0.01", "~td3.critic_warmup", "-m",
+                             "method=td3", "td3.gamma=0.9", "hydra.run.dir=a"]) == [
+        "potential.fit.epochs=5", "experimental.distill=true", "method.bc_lambda=0.1,0.01",
+        "~experimental.critic_warmup", "-m", "method=td3", "td3.gamma=0.9", "hydra.run.dir=a"]
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        for recipe in ("td3_shaping", "sac_shaping"):
+            cfg = compose(recipe)
+            for old, new in ALIASES.items():
+                sac_lacks = recipe == "sac_shaping" and "auto_scale" in old  # no scale=auto
+                if old.split(".")[0] in cfg and not sac_lacks:  # the new place exists
+                    assert OmegaConf.select(cfg, new, default="missing") != "missing", (recipe, new)
+        cfg = compose("td3_shaping", overrides=rename_overrides(
+            ["potential.epochs=7", "potential.auto_scale_rule=drop", "td3.q_filter=true"]))
+        assert (cfg.potential.fit.epochs, cfg.potential.auto_scale.rule, cfg.method.q_filter) == (
+            7, "drop", True)
+
+
+def test_setting_reads_the_config_or_the_default():
+    from rlshape.config import DEFAULTS, setting
+
+    cfg = _cfg("sac")
+    assert setting(cfg, "method.bc_lambda") is None and setting(cfg, "experimental.critic_warmup") == 0
+    assert setting(_cfg(method={"q_filter": True}), "method.q_filter") is True
+    assert set(DEFAULTS) >= {"potential.auto_scale.rule", "experimental.return_bound"}
+    with pytest.raises(KeyError, match="td3.nope"):
+        setting(cfg, "td3.nope")
+
+
+def test_regroup_config_moves_the_old_flat_keys():
+    from rlshape.config import regroup_config
+
+    old = {"potential": {"kind": "gan", "epochs": 3, "negatives": 0.5, "auto_scale_rule": "drop"},
+           "td3": {"gamma": 0.9, "bc_lambda": 0.1, "return_bound": "demos"}}
+    new = OmegaConf.to_container(regroup_config(old))
+    assert new == {"potential": {"kind": "gan", "fit": {"epochs": 3}, "auto_scale": {"rule": "drop"}},
+                   "td3": {"gamma": 0.9}, "method": {"bc_lambda": 0.1},
+                   "experimental": {"negatives": 0.5, "return_bound": "demos"}}
+    assert OmegaConf.to_container(regroup_config(new)) == new  # the grouped layout is kept

@@ -450,7 +450,7 @@ def test_recipe_scale_auto_uses_the_gradient_rule_by_default(demos):
     config_dir = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                               "recipes", "config")
     with initialize_config_dir(config_dir=config_dir, version_base="1.3"):
-        assert compose("td3_shaping").potential.auto_scale_rule == "gradient"
+        assert compose("td3_shaping").potential.auto_scale.rule == "gradient"
     sigma, gamma = 0.2, 0.95
     base = dict(kind="gan", ensemble=2, scale="auto", grad_penalty=None, epochs=20)
     ks = {}

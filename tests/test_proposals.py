@@ -239,9 +239,10 @@ def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False,
         "env": {"name": "reach2d", "horizon": 20},
         "potential": {"kind": kind},
         "bc": {"epochs": bc_epochs, "only": only},
-        "td3": {"proposal": proposal, "bc_lambda": bc_lambda, "nstep": 1, "gamma": 0.95,
-                "demo_batch_size": 8, "critic_init": init, "return_bound": bound,
-                "demo_critic_fraction": fraction},
+        "method": {"bc_lambda": bc_lambda},
+        "experimental": {"return_bound": bound},
+        "td3": {"proposal": proposal, "nstep": 1, "gamma": 0.95, "demo_batch_size": 8,
+                "critic_init": init, "demo_critic_fraction": fraction},
     })
 
 
@@ -344,14 +345,14 @@ def test_shipped_recipe_config_uses_the_reference_and_keeps_the_thesis_one_overr
         baseline = compose(f"method={method}")  # the baselines never get the reference
         assert not use_proposal(baseline) and critic_start(baseline, baseline.td3) is None
         assert actor_learning_rate(baseline, baseline.td3) == pytest.approx(1e-3)
-    on = compose("td3.return_bound=auto")
+    on = compose("experimental.return_bound=auto")
     assert use_return_bound(on)
 
 
 def test_recipe_with_the_options_trains_checkpoints_and_resumes_its_reference(tmp_path):
     from test_trainers import build, metrics
 
-    opts = ("td3.proposal=auto", "td3.critic_init=auto", "td3.return_bound=auto",
+    opts = ("td3.proposal=auto", "td3.critic_init=auto", "experimental.return_bound=auto",
             "checkpoint.every=400")
     run = build(tmp_path, *opts)
     assert isinstance(run.policy, ProposalPolicy)

@@ -56,7 +56,7 @@ def test_td3_shaping_solves_reach2d(tmp_path):
     as a reference): 1.0 / −7.0 at all 14 evaluations to 13k (the run was stopped by
     a 900 s timeout on a machine running four other jobs); with the thesis's TD3
     (``td3.proposal=none``): success 1.0 at all 15 evaluations, returns −7 … −9. With the thesis's drop rule
-    (``potential.auto_scale_rule=drop``, k = 6.6) it lost the task at 2 of 15
+    (``potential.auto_scale.rule=drop``, k = 6.6) it lost the task at 2 of 15
     (0.0 / −12 at 3k, 0.0 / −10 at 6k) and ended at −8."""
     summary = run_recipe("td3_shaping.py", tmp_path, "env.total_frames=14000",
                          "env.eval_episodes=1", "seed=0", timeout=2400)
@@ -67,7 +67,7 @@ def test_td3_shaping_solves_reach2d(tmp_path):
     success = [float(r["eval_success"]) for r in rows]
     assert sum(success) / len(success) >= 0.9, success
     assert summary["env_steps"] == 14000 and summary["config"]["potential"]["kind"] == "nf"
-    assert summary["config"]["potential"]["auto_scale_rule"] == "gradient"
+    assert summary["config"]["potential"]["auto_scale"]["rule"] == "gradient"
     assert 0.05 < float(rows[-1]["potential_k"]) < 1.0  # the slope rule's k (drop rule: 6.6)
     assert any(k.startswith("diag/") for k in rows[-1])  # the actor diagnostics are logged
 
@@ -107,11 +107,14 @@ def test_td3_recipe_smoke_on_each_task(tmp_path, task):
     assert summary["config"]["env"]["name"] == task
 
 
-@pytest.mark.parametrize("q_filter", ["false", "true"])
-def test_td3_bc_hybrid_baseline_smoke(tmp_path, q_filter):
+@pytest.mark.parametrize("q_filter, keys", [("false", "method"), ("true", "td3")])
+def test_td3_bc_hybrid_baseline_smoke(tmp_path, q_filter, keys):
+    """TD3+BC(λ) (+ Q-filter) from the command line; ``td3.bc_lambda`` and
+    ``td3.q_filter`` are the old names of ``method.bc_lambda`` / ``method.q_filter``."""
     summary = run_recipe("td3_shaping.py", tmp_path, *TINY, "potential.kind=none",
-                         "td3.bc_lambda=0.01", f"td3.q_filter={q_filter}")
-    assert summary["env_steps"] == 400 and summary["config"]["td3"]["bc_lambda"] == 0.01
+                         f"{keys}.bc_lambda=0.01", f"{keys}.q_filter={q_filter}")
+    assert summary["env_steps"] == 400 and summary["config"]["method"] == {
+        "bc_lambda": 0.01, "q_filter": q_filter == "true"}
 
 
 def test_sac_recipe_smoke(tmp_path):
@@ -139,10 +142,10 @@ def test_bc_only_baseline_writes_the_same_outputs(tmp_path):
 
 @pytest.mark.parametrize("method, expected", [
     ("td3", {"potential.kind": "none", "bc.epochs": 0}),
-    ("td3_bc_init", {"potential.kind": "none", "td3.bc_lambda": None}),
-    ("td3_bc_1e-1", {"potential.kind": "none", "td3.bc_lambda": 0.1}),
-    ("td3_bc_1e-4", {"potential.kind": "none", "td3.bc_lambda": 1e-4, "td3.q_filter": False}),
-    ("td3_bc_qfilter", {"potential.kind": "none", "td3.q_filter": True}),
+    ("td3_bc_init", {"potential.kind": "none", "method.bc_lambda": None}),
+    ("td3_bc_1e-1", {"potential.kind": "none", "method.bc_lambda": 0.1}),
+    ("td3_bc_1e-4", {"potential.kind": "none", "method.bc_lambda": 1e-4, "method.q_filter": False}),
+    ("td3_bc_qfilter", {"potential.kind": "none", "method.q_filter": True}),
     ("shaping_nf", {"potential.kind": "nf"}),
     ("shaping_gan", {"potential.kind": "gan"}),
     ("bc", {"bc.only": True}),
@@ -164,7 +167,7 @@ def test_bc_lambda_with_a_potential_warns(tmp_path):
            f"hydra.run.dir={tmp_path}", *TINY, "td3.bc_lambda=0.01"]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "td3.bc_lambda=0.01 with potential.kind=nf" in proc.stderr
+    assert "method.bc_lambda=0.01 with potential.kind=nf" in proc.stderr
 
 
 @pytest.mark.slow

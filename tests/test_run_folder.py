@@ -143,3 +143,36 @@ def test_outputs_without_a_checkpoint_need_skip_done_or_overwrite(tmp_path):
     assert (tmp_path / "metrics.csv").exists()
     run = build(tmp_path, "skip_done=true")  # the harness: a killed cell restarts
     assert run.resumed_from is None and not (tmp_path / "metrics.csv").exists()
+
+
+def test_a_checkpoint_recorded_in_the_old_flat_layout_resumes(tmp_path):
+    """Checkpoints of earlier versions record ``potential.epochs``, ``td3.bc_lambda``,
+    ... and no ``experimental.distill``: the same run resumes, a changed run does not."""
+    from omegaconf import OmegaConf
+
+    from test_trainers import compose
+
+    from rlshape.config import ALIASES
+    from rlshape.trainers.run_folder import RUN_CONFIG, check_resume_config
+
+    current = OmegaConf.to_container(compose(), resolve=True)
+    old = json.loads(json.dumps(current))
+    for flat, grouped in ALIASES.items():
+        if flat.startswith("sac."):
+            continue
+        *parents, leaf = grouped.split(".")
+        node = old
+        for part in parents:
+            node = node[part]
+        value = node.pop(leaf)
+        head, _, name = flat.rpartition(".")
+        if flat != "potential.distill":  # a hidden `+` key then: absent from old configs
+            old[head][name] = value
+    assert [old.pop("experimental"), old.pop("method"), old["potential"].pop("fit"),
+            old["potential"].pop("auto_scale")] == [{}] * 4  # every grouped key has an old place
+    (tmp_path / RUN_CONFIG).write_text(json.dumps(old))
+    check_resume_config(tmp_path, current)  # the same run: no difference
+    old["td3"]["critic_warmup"] = 5
+    (tmp_path / RUN_CONFIG).write_text(json.dumps(old))
+    with pytest.raises(RunFolderError, match="experimental.critic_warmup: 5 in the checkpoint, 0"):
+        check_resume_config(tmp_path, current)

@@ -22,8 +22,10 @@ def compose(*overrides: str, name: str = "td3_shaping"):
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
+    from rlshape.config import rename_overrides
+
     with initialize_config_dir(str(ROOT / "recipes" / "config"), version_base="1.3"):
-        return hydra_compose(name, overrides=list(overrides))
+        return hydra_compose(name, overrides=rename_overrides(overrides))  # as the recipes
 
 
 def build(run_dir: Path, *overrides: str, name: str = "td3_shaping"):

@@ -38,6 +38,7 @@ def fit(task: str, quality: str, variant: str, seed: int):
     """The recipe's potential for ``variant`` (``method[,override,...]``) and its demos."""
     from hydra import compose, initialize_config_dir
 
+    from rlshape.config import rename_overrides
     from rlshape.runtime import seed_everything
     from rlshape.tasks import make_task
     from rlshape.trainers.potential_part import fit_potential_from_config
@@ -46,12 +47,12 @@ def fit(task: str, quality: str, variant: str, seed: int):
     with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
         cfg = compose("td3_shaping", overrides=[f"env={task}", f"demos.quality={quality}",
                                                 f"method={method}", "progress=false",
-                                                f"seed={seed}", *overrides])
+                                                f"seed={seed}", *rename_overrides(overrides)])
     cpu = torch.device("cpu")
     seed_everything(seed)  # as the recipe's builder: the same demos, initial weights and fit
     demos = make_task(cfg, cpu).demos
     t0 = time.time()
-    phi = fit_potential_from_config(cfg.potential, demos, demos["observation"].shape[-1],
+    phi = fit_potential_from_config(cfg, demos, demos["observation"].shape[-1],
                                     demos["action"].shape[-1], seed=seed, progress=False,
                                     device=cpu, exploration_noise=cfg.td3.exploration_noise,
                                     gamma=cfg.td3.gamma)

@@ -27,12 +27,24 @@ demos:
 potential:
   kind: gan              # nf | gan | none. GAN: measured on Reach-2D (seed 0), SAC+GAN held -7 from 3k steps on while SAC+NF collapsed
   ensemble: 2
-  scale: 1.0
-  grad_penalty: null
-  epochs: null
-  compute_dtype: null    # opt-in: bfloat16 runs the frozen Φ's matmuls in bf16 (see td3_shaping.yaml)
-  decay_start: null
+  scale: 1.0             # k in eq 4.1 / 4.2 (SAC has no exploration noise for scale=auto's rules)
+  decay_start: null      # env step where k_t starts decaying linearly to 0 (§4.4.5); null = constant
   decay_window: null
+  fit:                   # fitting the potential to the demos; null = the potential's default (see td3_shaping.yaml)
+    epochs: null
+    grad_penalty: null
+    val_fraction: null
+    action_smoothing: null
+    observation_smoothing: null
+    action_std_floor: null
+    offset_margin: null
+
+experimental:            # measured options that are off by default and not in the thesis (see td3_shaping.yaml)
+  negatives: null
+  floor_margin: null
+  compute_dtype: null
+  distill: false
+  critic_layer_norm: false
 
 bc:
   epochs: 200            # NLL pre-training of the stochastic actor (eq 4.14); 0 disables
@@ -44,7 +56,6 @@ sac:
   batch_size: 256
   demo_batch_size: 128
   hidden: [256, 256, 256]
-  critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD); not in the thesis
   obs_norm: false         # true: actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5; the original code); not in the thesis
   actor_lr: 1e-3
   critic_lr: 1e-3

@@ -31,22 +31,34 @@ demos:
 potential:
   kind: nf               # nf | gan | none (plain TD3, or TD3 + BC-init with bc.epochs > 0)
   ensemble: 2            # K members, averaged (§4.4.4)
-  scale: auto            # k in eq 4.1 / 4.2; a number fixes it; auto: chosen by auto_scale_rule (rlshape.potentials.auto_scale)
-  auto_scale_rule: gradient  # gradient: k = auto_scale_gradient / mean ‖∇ₐΦ‖ at the demo states, exploration noise on the demo actions; drop (thesis §5.4): k·Δ = auto_scale_target/(1−γ), Δ = Φ's drop at that noise
-  auto_scale_gradient: 1.0 # gradient rule: reward units per unit of action (a −1-per-step task's value slope)
-  auto_scale_target: 0.2   # drop rule: k·Δ·(1−γ)
-  grad_penalty: null     # η (eq 3.30 / 3.33); null = the potential's default
-  epochs: null           # null = the potential's default
-  val_fraction: null     # held-out share of the demos for early stopping; null = the potential's default (0: fit on all, Algorithm 2)
-  action_smoothing: null # std of the noise on demo actions in the NF fit; null = td3.exploration_noise, so Φ slopes out to the exploration noise (GAN: 0)
-  observation_smoothing: null  # std (in demo stds) of the noise on demo states in the fit; null = the potential's default
-  negatives: null        # GAN (opt-in, not in the thesis): share of the critic's fakes replaced by random (s, a) pairs, so D peaks at the demos; null = 0 (Algorithm 1)
-  floor_margin: null     # GAN (opt-in): Φ/k floored softly at b − this (a flat region, §5.4); null = no floor (eq 4.2)
-  action_std_floor: null # floor on the demo action std in Φ's input normaliser; null = the potential's default (0.1); 1.0 = raw action units
-  offset_margin: null    # NF: log b = median demo log p − this (nats); null = the potential's default (8)
-  compute_dtype: null    # opt-in: bfloat16 runs the frozen Φ's matmuls in bf16 (fast on CPUs with AMX and on GPUs; Φ within ~1e-2); null = fp32
+  scale: auto            # k in eq 4.1 / 4.2; a number fixes it; auto: chosen by auto_scale.rule (rlshape.potentials.auto_scale)
   decay_start: null      # env step where k_t starts decaying linearly to 0 (§4.4.5); null = constant
   decay_window: null     # env steps over which it reaches 0
+  auto_scale:            # how scale=auto picks k after the fit
+    rule: gradient       # gradient: k = auto_scale.gradient / mean ‖∇ₐΦ‖ at the demo states, exploration noise on the demo actions; drop (thesis §5.4): k·Δ = auto_scale.target/(1−γ), Δ = Φ's drop at that noise
+    gradient: 1.0        # gradient rule: reward units per unit of action (a −1-per-step task's value slope)
+    target: 0.2          # drop rule: k·Δ·(1−γ)
+  fit:                   # fitting the potential to the demos; null = the potential's default
+    epochs: null
+    grad_penalty: null   # η (eq 3.30 / 3.33)
+    val_fraction: null   # held-out share of the demos for early stopping (default 0: fit on all, Algorithm 2)
+    action_smoothing: null # std of the noise on demo actions in the NF fit; null = td3.exploration_noise, so Φ slopes out to the exploration noise (GAN: 0)
+    observation_smoothing: null  # std (in demo stds) of the noise on demo states in the fit
+    action_std_floor: null # floor on the demo action std in Φ's input normaliser (default 0.1); 1.0 = raw action units
+    offset_margin: null  # NF: log b = median demo log p − this (nats; default 8)
+
+method:                  # the baselines' options (§5.1), set by the method presets
+  bc_lambda: null        # λ of TD3+BC(λ), eq 5.1 (with potential.kind=none), e.g. method=td3_bc_1e-4
+  q_filter: false        # with bc_lambda: BC only where Q(s,a_demo) > Q(s,π(s))
+
+experimental:            # measured options that are off by default and not in the thesis (README, benchmarks/results)
+  negatives: null        # GAN: share of the critic's fakes replaced by random (s, a) pairs, so D peaks at the demos; null = 0 (Algorithm 1)
+  floor_margin: null     # GAN: Φ/k floored softly at b − this (a flat region, §5.4); null = no floor (eq 4.2)
+  compute_dtype: null    # bfloat16: the frozen Φ's matmuls in bf16 (fast on CPUs with AMX and on GPUs; Φ within ~1e-2); null = fp32
+  distill: false         # true: the fitted Φ is replaced by a small MLP regressed on it (rlshape.potentials.DistilledPotential)
+  critic_warmup: 0       # critic-only updates before the actor starts learning
+  critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD)
+  return_bound: none     # demos: the critic target is raised to the demo transition's discounted return, a lower bound on Q* (He et al. 2017), needs td3.demo_critic_fraction > 0; none: TD3's target; auto: demos for shaped methods with BC-init
 
 bc:
   epochs: 2000           # BC pre-training of the actor (§4.4.3, Appendix A: 2000); 0 disables it
@@ -63,17 +75,12 @@ td3:
   demo_critic_fraction: 0.25 # share of each critic batch from demo transitions (real rewards; DDPGfD/RLPD); 0 = thesis (Algorithm 2)
   hidden: [256, 256, 256]
   critic_init: auto      # pessimistic: the critic's output starts at −1/(1−γ), the value of never succeeding, so unseen actions do not look better than demonstrated ones (not in the thesis); default: PyTorch's init; auto: pessimistic with the BC reference proposal (rlshape.trainers.options)
-  return_bound: none     # demos: the critic target is raised to the demo transition's discounted return, a lower bound on Q* (He et al. 2017; not in the thesis), needs demo_critic_fraction > 0; none: TD3's target; auto: demos for shaped methods with BC-init
-  critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD); not in the thesis
   obs_norm: true          # actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5), as the original code; false = the thesis's text (raw states)
   actor_lr: auto         # auto: 1e-4 with the BC reference proposal, 1e-3 (Appendix A) without; a number fixes it
   critic_lr: 1e-3
   tau: 0.05
   target_update: auto    # epoch: one soft update per collected batch (Algorithm 2 l.20-22); step: after every actor update; auto: step with the BC reference proposal, epoch without
   policy_delay: 2
-  critic_warmup: 0       # critic-only updates before the actor starts learning
-  bc_lambda: null        # set (e.g. 0.01) for the TD3+BC(λ) baseline of eq 5.1 (with potential.kind=none)
-  q_filter: false        # with bc_lambda: BC only where Q(s,a_demo) > Q(s,π(s))
   proposal: auto         # bc: a frozen copy of the BC actor proposes an action beside π's, in acting and in the bootstrap target, and the critic picks the better by Q̃+k·Φ (IBRL, Hu et al. 2023; not in the thesis); none: the thesis's TD3 (with the auto keys above: Appendix A); auto: bc for shaped methods with BC-init
   proposal_rule: confident # confident: π acts where min_i Q_tot,i(s,π(s)) > max_i Q_tot,i(s,π_ref(s)) (the twin critics agree it is better); greedy: IBRL's larger min_i Q_tot,i
   policy_noise: 0.2

@@ -24,7 +24,7 @@ differences. The critic has to represent Q − k·Φ; where ‖∇ₐ k·Φ‖ i
 true ‖∇ₐQ‖ its fitting error swamps the task's signal, and the actor follows the
 error (``benchmarks/results/levers/README.md``, "Dose-response in k").
 
-The TD3 recipe uses ``rule="gradient"`` by default (``potential.auto_scale_rule``
+The TD3 recipe uses ``rule="gradient"`` by default (``potential.auto_scale.rule``
 in ``recipes/config/td3_shaping.yaml``; measured in
 ``benchmarks/results/sample_efficiency_gradk/``); :func:`auto_scale`'s own default
 stays the thesis's drop rule.

@@ -3,7 +3,7 @@
 TD3 or SAC (the config section ``td3`` or ``sac`` decides), with a fitted,
 frozen potential (``potential.kind=nf|gan``) or without one
 (``potential.kind=none``: plain TD3/SAC, + BC-init with ``bc.epochs > 0``, the
-TD3+BC(λ) / Q-filter baselines with ``td3.bc_lambda``, BC alone with
+TD3+BC(λ) / Q-filter baselines with ``method.bc_lambda``, BC alone with
 ``bc.only``). Start-up comes from :mod:`rlshape.config` (validation),
 :mod:`rlshape.runtime` (device, threads, seeds), :mod:`rlshape.tasks` (envs, demos),
 :mod:`rlshape.trainers.potential_part` (the potential and its k_t schedule) and
@@ -35,7 +35,7 @@ from rlshape.evaluation import evaluate
 from rlshape.objectives import actor_diagnostics, pretrain_bc
 from rlshape.objectives.proposals import ProposalPolicy
 from rlshape.tasks import make_task
-from rlshape.config import validate_config
+from rlshape.config import setting, validate_config
 from rlshape.runtime import apply_threads, seed_everything, select_device
 from rlshape.trainers.potential_part import fit_potential_from_config, schedule_from_config
 from rlshape.trainers.recorder import RunRecorder
@@ -185,7 +185,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
                            optimal_return=cfg.env.optimal_return)
     hybrid = is_hybrid(cfg)
     if hybrid and cfg.potential.kind != "none":
-        warnings.warn(f"td3.bc_lambda={section.bc_lambda} with potential.kind="
+        warnings.warn(f"method.bc_lambda={setting(cfg, 'method.bc_lambda')} with potential.kind="
                       f"{cfg.potential.kind}: the TD3+BC(λ) actor loss replaces the shaped "
                       "actor loss −(Q̃+Φ); use potential.kind=none for the eq 5.1 baseline",
                       UserWarning, stacklevel=2)
@@ -195,7 +195,7 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
         if algo == "td3" else {}
     # (a resumed run loads the fitted potential and its k from the checkpoint instead)
     resumed_potential = restored is not None and (restored / POTENTIAL_FILE).exists()
-    potential = fit_potential_from_config(cfg.potential, demos, obs_dim, act_dim, seed=cfg.seed,
+    potential = fit_potential_from_config(cfg, demos, obs_dim, act_dim, seed=cfg.seed,
                                           progress=cfg.progress, device=device,
                                           fit=not resumed_potential, **extra)
     if resumed_potential and potential is not None:

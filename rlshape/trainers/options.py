@@ -17,13 +17,14 @@ key                 with the reference (``auto``)        without (the thesis, Ap
 
 An explicit value always wins, so ``td3.proposal=none`` alone gives back the
 thesis's TD3 for every method, and the baselines (TD3, TD3+BC-init, TD3+BC(λ),
-Q-filter) never get the reference. ``td3.return_bound=auto`` (off by default) raises
+Q-filter) never get the reference. ``experimental.return_bound=auto`` (off by default) raises
 the critic target to the demos' discounted returns on the same runs.
 """
 from __future__ import annotations
 
 from typing import Any
 
+from rlshape.config import setting
 from rlshape.models import pessimistic_value
 
 #: the actor's learning rate beside a reference proposal, and the thesis's (Appendix A)
@@ -35,7 +36,7 @@ def shaped_from_bc(cfg: Any) -> bool:
     """A TD3 run with a potential, BC pre-training and no TD3+BC(λ) term: the runs
     on which the ``auto`` options are on."""
     return ("td3" in cfg and cfg.potential.kind not in (None, "none") and cfg.bc.epochs > 0
-            and cfg.td3.get("bc_lambda") is None and not cfg.bc.get("only", False))
+            and setting(cfg, "method.bc_lambda") is None and not cfg.bc.get("only", False))
 
 
 def use_proposal(cfg: Any) -> bool:
@@ -49,11 +50,11 @@ def use_proposal(cfg: Any) -> bool:
 
 def use_return_bound(cfg: Any) -> bool:
     """Whether the TD3 critic target is raised to the demos' discounted returns
-    (:mod:`rlshape.data.returns`): ``td3.return_bound=demos``, or ``auto`` on a
+    (:mod:`rlshape.data.returns`): ``experimental.return_bound=demos``, or ``auto`` on a
     shaped, BC-initialised run; needs demo transitions in the critic batches."""
     if "td3" not in cfg or not cfg.td3.get("demo_critic_fraction"):
         return False
-    choice = cfg.td3.get("return_bound", "none")
+    choice = setting(cfg, "experimental.return_bound")
     return shaped_from_bc(cfg) if choice == "auto" else choice == "demos"
 
 

@@ -21,6 +21,7 @@ from typing import Any, Callable
 import torch
 from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss
 
+from rlshape.config import setting
 from rlshape.data import RETURN_BOUND_KEY, ShapingReplay
 from rlshape.models import (make_critic, make_exploration_policy, make_sac_actor, make_td3_actor,
                             observation_stats, pessimistic_value)
@@ -42,9 +43,8 @@ def algorithm(cfg: Any) -> tuple[str, Any]:
 
 
 def is_hybrid(cfg: Any) -> bool:
-    """A TD3+BC(λ) / Q-filter run (eq 5.1): ``td3.bc_lambda`` is set."""
-    algo, section = algorithm(cfg)
-    return algo == "td3" and section.get("bc_lambda") is not None
+    """A TD3+BC(λ) / Q-filter run (eq 5.1): ``method.bc_lambda`` is set."""
+    return algorithm(cfg)[0] == "td3" and setting(cfg, "method.bc_lambda") is not None
 
 
 @dataclass
@@ -70,7 +70,7 @@ def make_networks(cfg: Any, task: Any, device: Any) -> Networks:
         actor = make_sac_actor(obs_dim, spec, section.hidden, device=device, obs_stats=stats)
         bc_kwargs = dict(criterion="nll", action_low=spec.space.low, action_high=spec.space.high)
     critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
-                         layer_norm=bool(section.get("critic_layer_norm", False)),
+                         layer_norm=bool(setting(cfg, "experimental.critic_layer_norm")),
                          obs_stats=stats, initial_value=critic_start(cfg, section))
     return Networks(actor, critic, bc_kwargs)
 
@@ -177,9 +177,10 @@ def make_stepper(cfg: Any, parts: LossParts, replay: ShapingReplay) -> Any:
     if is_hybrid(cfg):  # λ·J_TD3 on RL states + J_BC on demo pairs (eq 5.1)
         def objective(states):
             return td3_bc_actor_loss(loss, states, replay.sample_demos(),
-                                     bc_lambda=section.bc_lambda, q_filter=section.q_filter)
+                                     bc_lambda=setting(cfg, "method.bc_lambda"),
+                                     q_filter=setting(cfg, "method.q_filter"))
     per_step = target_update_mode(cfg, section) == "step"
     return ShapingTD3Stepper(
         loss, parts.optim_actor, parts.optim_critic, policy_delay=section.policy_delay,
-        critic_warmup=section.critic_warmup, actor_objective=objective,
+        critic_warmup=setting(cfg, "experimental.critic_warmup"), actor_objective=objective,
         target_updater=parts.target_updater if per_step else None)

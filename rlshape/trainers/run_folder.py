@@ -32,6 +32,7 @@ from typing import Any
 
 import torch
 
+from rlshape.config import DEFAULTS, regroup_config
 from rlshape.trainers.recorder import PARTIAL_OUTPUTS, clear_partial_run
 from rlshape.trainers.checkpoint import LATEST, checkpoint_names, latest_checkpoint
 
@@ -133,6 +134,25 @@ def prepare_run_folder(run_dir: str | Path, config: dict[str, Any]) -> Path | No
     return None
 
 
+def _current_layout(saved: dict, current: dict) -> dict:
+    """A recorded config in today's grouped layout: keys at their old flat places
+    moved (:func:`rlshape.config.regroup_config`), and the optional keys of
+    ``current`` that did not exist yet filled with their defaults, which is what the
+    old run ran with."""
+    from omegaconf import OmegaConf
+
+    tree = OmegaConf.to_container(regroup_config(saved), resolve=False)
+    have = _flatten(tree)
+    for key in _flatten(current):
+        if key in DEFAULTS and key not in have:
+            node = tree
+            *parents, leaf = key.split(".")
+            for part in parents:
+                node = node.setdefault(part, {})
+            node[leaf] = DEFAULTS[key]
+    return tree
+
+
 def check_resume_config(path: Path, config: dict[str, Any]) -> None:
     """Refuse to resume the checkpoint at ``path`` with a config that changes the run
     (:func:`config_differences` against the config recorded in it)."""
@@ -141,7 +161,7 @@ def check_resume_config(path: Path, config: dict[str, Any]) -> None:
         warnings.warn(f"{path} records no config (written by an older rlshape): the resumed "
                       "command cannot be checked against it", UserWarning, stacklevel=3)
         return
-    diffs = config_differences(json.loads(recorded.read_text()), config)
+    diffs = config_differences(_current_layout(json.loads(recorded.read_text()), config), config)
     if diffs:
         lines = "\n  ".join(f"{key}: {old!r} in the checkpoint, {new!r} in this command"
                             for key, old, new in diffs)

@@ -2,4 +2,4 @@
 # TD3+BC(λ=1e-3) (eq 5.1): J = λ·J_TD3 + J_BC over RL states and demo pairs, BC-initialised.
 method_name: td3_bc_1e-3
 potential: {kind: none}
-td3: {bc_lambda: 1e-3}
+method: {bc_lambda: 1e-3}

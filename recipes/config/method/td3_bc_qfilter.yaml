@@ -2,4 +2,4 @@
 # TD3+BC(λ) with the Q-filter (§5.1): BC only where Q(s,a_d) > Q(s,π(s)).
 method_name: td3_bc_qfilter
 potential: {kind: none}
-td3: {bc_lambda: 1e-4, q_filter: true}
+method: {bc_lambda: 1e-4, q_filter: true}
