@@ -264,6 +264,34 @@ def test_fused_potential_is_not_built_for_other_classes():
     assert FusedPotential.build([linear_potential([0.0] * 5, 0.0)]) is None
 
 
+@pytest.mark.parametrize("kind", ["flow", "gan"])
+def test_each_kind_owns_its_stacked_form(kind):
+    """``stack_frozen`` / ``stacked_raw`` of the kind give its members' Φ/k; a
+    subclass that changes Φ without its own ``stack_frozen`` is not fused."""
+    ens = _members(kind, 2)
+    cls = type(ens.members[0])
+    obs, act = torch.randn(6, 3), torch.rand(6, 2) * 2 - 1
+    x = torch.stack([m.normalizer(obs, act) for m in ens.members])  # [K, N, D]
+    from rlshape.potentials.stacked import run_frozen_layers
+
+    with torch.no_grad():
+        mine = ens.members[0].stacked_raw(cls.stack_frozen(ens.members), x, run_frozen_layers)
+        theirs = torch.stack([m._raw(x[i]) for i, m in enumerate(ens.members)])
+    torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-5)
+
+    class Doubled(cls):
+        def _raw(self, x):
+            return 2 * super()._raw(x)
+
+    kw = dict(num_transforms=2, hidden_features=(16, 16)) if kind == "flow" else dict(
+        hidden_features=(16, 16))
+    twin = Doubled(3, 2, scale=1.5, **kw)
+    twin.load_state_dict(ens.members[0].state_dict())
+    twin.requires_grad_(False)
+    assert FusedPotential.build([twin]) is None
+    torch.testing.assert_close(twin.raw(obs, act), 2 * ens.members[0].raw(obs, act))
+
+
 # ------------------------------------------------------------------ make_adam
 def test_make_adam_picks_a_multi_tensor_kernel_and_refuses_nothing_to_train():
     w = nn.Parameter(torch.randn(3, 3))

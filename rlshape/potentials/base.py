@@ -52,7 +52,11 @@ class PotentialBase(TensorDictModuleBase):
     ``UserWarning`` (once) and uses identity normalisation.
 
     Subclasses implement ``_raw(x)`` on normalised inputs ``x [..., obs_dim+act_dim]``
-    (returning ``[..., 1]``) and the stacked training hooks used by :meth:`fit`.
+    (returning ``[..., 1]``) and the stacked training hooks used by :meth:`fit`. A
+    subclass that also defines ``stack_frozen(members, compute_dtype)`` and
+    ``stacked_raw(form, x, mlp)`` — its frozen members' weights stacked, and Φ/k of
+    ``x [K, N, D]`` from them — is evaluated fused once frozen and fitted
+    (:mod:`~rlshape.potentials.fused`; the flow and GAN potentials do).
     """
 
     in_keys = ["observation", "action"]

@@ -16,19 +16,26 @@ Training minimises (eq 3.28–3.30) the mean over demo pairs of
     −log p_ψ(x) + η · ‖∇_x log p_ψ(x)‖²
 
 (per-sample means, so η does not depend on the batch size), with Adam.
+
+Frozen members evaluate as one stacked network (:meth:`FlowPotential.stack_frozen`,
+:meth:`FlowPotential.stacked_raw`): per MAF transform the MADE gives (shift, a), the
+monotonic affine map is ``z ← z·exp(ℓ) + shift`` with ``ℓ = a / (1 + |a / log(slope)|)``
+(zuko's ``MonotonicAffineTransform``, whose default ``slope`` is read from zuko),
+``log p = log N(z; 0, I) + Σ ℓ`` and ``raw = logaddexp(log p, log b)``.
 """
 from __future__ import annotations
 
 import copy
+import inspect
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import torch
 import zuko
 from torch import Tensor
 
 from .base import ACTION_SMOOTHING, OBSERVATION_SMOOTHING, PotentialBase
-from .stacked import StackedMLP, StackedTrainer
+from .stacked import StackedMLP, StackedTrainer, stack_frozen_layers
 
 __all__ = ["FlowPotential"]
 
@@ -77,9 +84,6 @@ class FlowPotential(PotentialBase):
         >>> torch.allclose(phi.potential(obs, act), 3.0 * phi.raw(obs, act))
         True
     """
-
-    #: fused.py evaluates this exact class's frozen members as one batched network
-    FUSED_KIND = "flow"
 
     _fit_defaults = dict(epochs=150, batch_size=128, lr=1e-3, val_fraction=0.0, patience=10)
 
@@ -144,6 +148,70 @@ class FlowPotential(PotentialBase):
     @classmethod
     def _make_trainer(cls, members: Sequence["FlowPotential"], lr: float) -> "_FlowTrainer":
         return _FlowTrainer(members, lr)
+
+    # ------------------------------------------------- stacked evaluation (frozen)
+    @classmethod
+    def stack_frozen(cls, members: Sequence["FlowPotential"],
+                     compute_dtype: torch.dtype | None = None) -> dict:
+        """The K frozen members' MAFs as stacked tensors for :meth:`stacked_raw`
+        (matmul weights in ``compute_dtype`` when given); ``TypeError`` unless each
+        flow is a plain zuko MAF (affine MADE transforms, no context, N(0, I) base)."""
+        if not all(_plain_maf(m.flow) for m in members):
+            raise TypeError("not a plain zuko MAF")
+        transforms = []
+        for i in range(len(members[0].flow.transform.transforms)):
+            layers = stack_frozen_layers([m.flow.transform.transforms[i].hyper for m in members],
+                                         compute_dtype)
+            # the MADE's outputs interleave (shift_j, a_j); reorder the last layer's
+            # columns to [shift_1..d | a_1..d] so both are contiguous halves
+            w, b = layers[-1]
+            d = w.shape[-1] // 2
+            order = torch.cat([torch.arange(0, 2 * d, 2), torch.arange(1, 2 * d, 2)])
+            layers[-1] = (w[..., order].contiguous(), b[..., order].contiguous())
+            transforms.append(layers)
+        return {"transforms": transforms, "inv_log_slope": 1 / abs(math.log(_zuko_slope())),
+                "log_offset": torch.stack([m.log_offset for m in members]).view(-1, 1)}
+
+    def stacked_raw(self, form: dict, x: Tensor, mlp: Callable[[list, Tensor], Tensor]) -> Tensor:
+        """``[K, N, 1]`` unscaled potentials of the stacked members at the
+        normalised ``x [K, N, D]``; ``mlp(layers, x)`` runs one stacked MADE."""
+        z, d, log_scales = x, x.shape[-1], None
+        for layers in form["transforms"]:
+            h = mlp(layers, z)
+            shift, a = h[..., :d], h[..., d:]
+            log_scale = a / a.abs().mul_(form["inv_log_slope"]).add_(1)
+            z = torch.addcmul(shift, z, log_scale.exp())
+            log_scales = log_scale if log_scales is None else log_scales + log_scale
+        # log p = log N(z; 0, I) + Σ ℓ (the log-det of the affine maps), summed once
+        log_p = torch.addcmul(log_scales, z, z, value=-0.5).sum(-1) - 0.5 * d * math.log(2 * math.pi)
+        return torch.logaddexp(log_p, form["log_offset"]).unsqueeze(-1)
+
+
+def _zuko_slope() -> float:
+    """The minimum slope of zuko's ``MonotonicAffineTransform`` (its default, which
+    the MAF's transforms use)."""
+    from zuko.transforms import MonotonicAffineTransform
+
+    return float(inspect.signature(MonotonicAffineTransform).parameters["slope"].default)
+
+
+def _plain_maf(flow: torch.nn.Module) -> bool:
+    """A zuko MAF without context: affine MADE transforms over a standard normal."""
+    from zuko.flows.autoregressive import MaskedAutoregressiveTransform
+    from zuko.transforms import MonotonicAffineTransform
+
+    transforms = getattr(getattr(flow, "transform", None), "transforms", None)
+    if not transforms:
+        return False
+    for t in transforms:
+        if not isinstance(t, MaskedAutoregressiveTransform) or t.univariate is not MonotonicAffineTransform:
+            return False
+        if tuple(tuple(x) for x in t.shapes) != ((), ()) or (
+            t.hyper.in_features * 2 != t.hyper.out_features
+        ):  # a context or another univariate parameterisation
+            return False
+    base = list(flow.base.buffers())
+    return len(base) == 2 and bool((base[0] == 0).all()) and bool((base[1] == 1).all())
 
 
 class _FlowTrainer(StackedTrainer):

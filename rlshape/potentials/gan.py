@@ -42,13 +42,13 @@ to TD3+Shaping(GAN) on PegInsertion-2D: ``benchmarks/results/levers/README.md``,
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import torch
 from torch import nn, Tensor
 
 from .base import PotentialBase
-from .stacked import StackedMLP, StackedTrainer
+from .stacked import StackedMLP, StackedTrainer, stack_frozen_layers
 
 __all__ = ["GANPotential"]
 
@@ -114,9 +114,6 @@ class GANPotential(PotentialBase):
         >>> abs(float(raw.mean())) < 1e-5
         True
     """
-
-    #: fused.py evaluates this exact class's frozen members as one batched network
-    FUSED_KIND = "gan"
 
     _fit_defaults = dict(epochs=300, batch_size=128, lr=1e-3, val_fraction=0.2, patience=None)
 
@@ -198,6 +195,20 @@ class GANPotential(PotentialBase):
     @classmethod
     def _make_trainer(cls, members: Sequence["GANPotential"], lr: float) -> "_GANTrainer":
         return _GANTrainer(members, lr)
+
+    # ------------------------------------------------- stacked evaluation (frozen)
+    @classmethod
+    def stack_frozen(cls, members: Sequence["GANPotential"],
+                     compute_dtype: torch.dtype | None = None) -> dict:
+        """The K frozen members' critics D_ψ and offsets b as stacked tensors for
+        :meth:`stacked_raw` (matmul weights in ``compute_dtype`` when given)."""
+        return {"critic": stack_frozen_layers([m.critic for m in members], compute_dtype),
+                "offset": torch.stack([m.offset for m in members]).view(-1, 1, 1)}
+
+    def stacked_raw(self, form: dict, x: Tensor, mlp: Callable[[list, Tensor], Tensor]) -> Tensor:
+        """``[K, N, 1]`` unscaled potentials D_ψ(x) − b (eq 4.2, floored as
+        :meth:`floored`) of the stacked members at the normalised ``x [K, N, D]``."""
+        return self.floored(mlp(form["critic"], x) - form["offset"])
 
 
 class _GANTrainer(StackedTrainer):

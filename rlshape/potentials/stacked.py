@@ -5,6 +5,11 @@
   members trains in one pass instead of K.
 * :class:`StackedTrainer` — owns the stacked parameters during a fit and
   snapshots / restores them for early stopping.
+* :func:`stack_frozen_layers` / :func:`run_frozen_layers` — the frozen members'
+  layers as detached ``[K, in, out]`` tensors (masks applied once) and their
+  evaluation with one ``baddbmm`` per layer: the building blocks of each potential
+  kind's stacked evaluation (``stack_frozen`` / ``stacked_raw``, run by
+  :mod:`~rlshape.potentials.fused`).
 """
 from __future__ import annotations
 
@@ -13,7 +18,11 @@ from typing import Any, Sequence
 import torch
 from torch import nn, Tensor
 
-__all__ = ["StackedMLP", "StackedTrainer", "same_config"]
+__all__ = ["StackedMLP", "StackedTrainer", "run_frozen_layers", "same_config",
+           "stack_frozen_layers"]
+
+#: parameter-free activations a frozen stack may hold
+ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU)
 
 
 class StackedMLP(nn.Module):
@@ -109,3 +118,42 @@ def same_config(members: Sequence[nn.Module]) -> bool:
             if attr in first.__dict__ and getattr(first, attr) != getattr(m, attr, None):
                 return False
     return True
+
+
+def stack_frozen_layers(mlps: Sequence[nn.Sequential],
+                        dtype: torch.dtype | None = None) -> list:
+    """``[(W [K, in, out], b [K, 1, out]) or activation module, ...]`` of K
+    ``nn.Sequential`` stacks with one structure (``MaskedLinear`` masks applied),
+    detached and cast to ``dtype`` when given; ``TypeError`` for a layer that is
+    neither a biased linear layer nor a known activation."""
+    layers: list = []
+    for i, layer in enumerate(mlps[0]):
+        if isinstance(layer, nn.Linear):
+            if layer.bias is None:
+                raise TypeError(f"cannot stack {layer!r}: it has no bias")
+            ws = []
+            for m in mlps:
+                w = m[i].weight.detach()
+                mask = getattr(m[i], "mask", None)
+                ws.append(w * mask if mask is not None else w)
+            b = torch.stack([m[i].bias.detach() for m in mlps]).unsqueeze(1)
+            w = torch.stack(ws).transpose(1, 2).contiguous()
+            layers.append((w.to(dtype), b.to(dtype)) if dtype is not None else (w, b))
+        elif isinstance(layer, ACTIVATIONS):
+            layers.append(layer)
+        else:
+            raise TypeError(f"cannot stack {layer!r}")
+    return layers
+
+
+def run_frozen_layers(layers: list, x: Tensor) -> Tensor:
+    """``x [K, N, in] → [K, N, out]`` through :func:`stack_frozen_layers`' output."""
+    for layer in layers:
+        if isinstance(layer, tuple):
+            w, b = layer
+            x = torch.baddbmm(b, x, w)
+        elif isinstance(layer, nn.ReLU):  # in place: baddbmm's output is not saved
+            x = torch.relu_(x)
+        else:
+            x = layer(x)
+    return x
