@@ -280,6 +280,27 @@ def test_sac_trainer_resumes_in_process(tmp_path):
     assert summary["env_steps"] == 600 and summary["updates"] == 12
 
 
+@pytest.mark.parametrize("kind", ["gan", "none"])
+def test_sac_takes_demo_transitions_and_a_pessimistic_critic(tmp_path, kind):
+    """``sac.demo_critic_fraction`` / ``sac.critic_init`` work as their TD3 twins: demo
+    rows in the critic batches (with or without a potential), the critic's output
+    starting at −1/(1−γ)."""
+    overrides = (f"potential.kind={kind}", "sac.demo_critic_fraction=0.25",
+                 "sac.critic_init=pessimistic")
+    run = build(tmp_path, *overrides, name="sac_shaping")
+    gamma = compose(*overrides, name="sac_shaping").sac.gamma
+    demo_rows = run.replay.demo_transitions.sample()
+    assert demo_rows.shape[0] == 8  # 0.25 of the critic batch of 32
+    critic = run.loss.qvalue_network
+    critic = getattr(critic, "critic", critic)  # Q̃ without Φ
+    with torch.no_grad():
+        value = critic(demo_rows.clone())["state_action_value"]
+    # the output bias is −1/(1−γ) = −20; the weights keep their init (outputs ±1 of it)
+    torch.testing.assert_close(value, torch.full_like(value, -1.0 / (1.0 - gamma)),
+                               atol=1.0, rtol=0)
+    assert run.train()["env_steps"] == 600  # TINY's env.total_frames
+
+
 def test_checkpoint_every_must_be_positive():
     from rlshape.runs import validate_config
 

@@ -55,7 +55,9 @@ sac:
   gamma: ${env.gamma}
   batch_size: 256
   demo_batch_size: 128
+  demo_critic_fraction: 0.0 # share of each critic batch from demo transitions (real rewards; as td3.demo_critic_fraction); 0 = thesis
   hidden: [256, 256, 256]
+  critic_init: default   # pessimistic: the critic's output starts at −1/(1−γ) (as td3.critic_init); default: PyTorch's init
   obs_norm: false         # true: actor/critic read states standardised by the demos' mean/std (floor 0.01, clip ±5; the original code); not in the thesis
   actor_lr: 1e-3
   critic_lr: 1e-3

@@ -137,8 +137,8 @@ class ShapingReplay:
             if missing:
                 raise ValueError(f"demo_critic_fraction > 0 needs demo transitions; the demos "
                                  f"lack {missing} (demos of (s, a) pairs only: set "
-                                 "demo_critic_fraction=0, td3.demo_critic_fraction=0 in the "
-                                 "recipe)")
+                                 "demo_critic_fraction=0, td3.demo_critic_fraction=0 or "
+                                 "sac.demo_critic_fraction=0 in the recipes)")
             data = demos.select(*keys).reshape(-1).to(device)
             if return_floor is not None:  # G_t of the demos: Q* ≥ G_t
                 data.set(RETURN_BOUND_KEY, discounted_returns(

@@ -127,14 +127,18 @@ def make_replay_and_policy(cfg: Any, loss: Any, actor: Any, potential: Any, demo
     TD3: demo states join the actor update with a potential or the TD3+BC(λ) term
     (§4.4.2); demo transitions join the critic batches of every method that uses
     the demos; the return bound and the BC reference follow their options
-    (:mod:`rlshape.trainers.options`). SAC: the stochastic actor explores itself."""
+    (:mod:`rlshape.trainers.options`). SAC: the stochastic actor explores itself;
+    demo states join its actor update with a potential, and demo transitions its
+    critic batches with ``sac.demo_critic_fraction > 0``."""
     algo, section = algorithm(cfg)
     if algo != "td3":
+        fraction = float(section.get("demo_critic_fraction", 0.0))  # 0: the thesis
         replay = ShapingReplay(
             section.buffer_size, section.batch_size, gamma=section.gamma, nstep=section.nstep,
             nstep_capacity=section.nstep_buffer_size,
-            demos=demos if potential is not None else None,
-            demo_batch_size=section.demo_batch_size, potential=potential, device=device)
+            demos=demos if potential is not None or fraction > 0 else None,
+            demo_batch_size=section.demo_batch_size if potential is not None else 0,
+            potential=potential, demo_critic_fraction=fraction, device=device)
         return ReplayParts(replay, actor, None, actor)
     actor_demos = potential is not None or is_hybrid(cfg)  # demo states in the actor update
     critic_demos = actor_demos or cfg.bc.epochs > 0
