@@ -103,3 +103,14 @@ def test_imports_go_downward_only():
     upward = [(m, t) for m, targets in _imports(_modules()).items() for t in targets
               if _part(m) and _part(t) and rank[_part(t)] > rank[_part(m)]]
     assert not upward, upward
+
+
+def test_docs_method_page_names_modules_that_exist():
+    """``docs/method.md`` maps the thesis's equations to modules: each path it names exists."""
+    import re
+
+    text = (PACKAGE.parent / "docs" / "method.md").read_text()
+    paths = set(re.findall(r"`((?:rlshape|tests)/[\w/]+\.py)`", text))
+    assert len(paths) >= 10, paths
+    missing = sorted(p for p in paths if not (PACKAGE.parent / p).exists())
+    assert not missing, missing
