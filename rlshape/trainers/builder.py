@@ -8,19 +8,19 @@ TD3+BC(λ) / Q-filter baselines with ``method.bc_lambda``, BC alone with
 :mod:`rlshape.runtime` (device, threads, seeds), :mod:`rlshape.tasks` (envs, demos),
 :mod:`rlshape.trainers.potential_part` (the potential and its k_t schedule) and
 :mod:`rlshape.trainers.recorder` (the run's records); the networks, loss, replay, policy and
-stepper from :mod:`rlshape.trainers.parts`; the loop is a
-:class:`torchrl.trainers.Trainer` with an rlshape stepper and hooks
-(:mod:`rlshape.trainers.steppers`, :mod:`rlshape.trainers.hooks`) and
-checkpointing (:mod:`rlshape.trainers.checkpoint`). Config keys read besides
-the recipes' sections: ``resume``, ``deterministic``, ``checkpoint.every``,
-``checkpoint.keep``, ``checkpoint.on_signal``.
+stepper from :mod:`rlshape.trainers.parts`, the hooks from
+:mod:`rlshape.trainers.run_hooks`; the loop is a :class:`torchrl.trainers.Trainer`
+with an rlshape stepper and hooks (:mod:`rlshape.trainers.steppers`,
+:mod:`rlshape.trainers.hooks`) and checkpointing
+(:mod:`rlshape.trainers.checkpoint`). Config keys read besides the recipes' sections:
+``resume``, ``deterministic``, ``checkpoint.every``, ``checkpoint.keep``,
+``checkpoint.on_signal``.
 """
 from __future__ import annotations
 
 import contextlib
 import warnings
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -30,31 +30,19 @@ from torchrl.checkpoint import Checkpoint
 from torchrl.collectors import Collector
 from torchrl.trainers import Trainer
 
-from rlshape.data import ShapingReplay
-from rlshape.evaluation import evaluate
-from rlshape.objectives import actor_diagnostics, pretrain_bc
-from rlshape.objectives.proposals import ProposalPolicy
-from rlshape.tasks import make_task
 from rlshape.config import setting, validate_config
+from rlshape.data import ShapingReplay
 from rlshape.runtime import apply_threads, seed_everything, select_device
-from rlshape.trainers.potential_part import fit_potential_from_config, schedule_from_config
-from rlshape.trainers.recorder import RunRecorder
-from rlshape.trainers.options import critic_start, target_update_mode, use_proposal, use_return_bound
+from rlshape.tasks import make_task
 from rlshape.trainers.checkpoint import CheckpointHook, latest_checkpoint, open_checkpoint
+from rlshape.trainers.hooks import BCPretrainHook, EvaluationHook
+from rlshape.trainers.options import critic_start, use_proposal, use_return_bound
 from rlshape.trainers.parts import (algorithm, is_hybrid, make_loss, make_networks,
                                     make_replay_and_policy, make_stepper)
-from rlshape.trainers.run_folder import (POTENTIAL_FILE, checkpoint_extras, prepare_run_folder,
-                                         restore_potential)
-from rlshape.trainers.hooks import (
-    BCPretrainHook,
-    DemoActorStates,
-    ReferenceProposalHook,
-    EvaluationHook,
-    LossLogHook,
-    ScaleScheduleHook,
-    ShapingReplayHook,
-    TargetUpdateHook,
-)
+from rlshape.trainers.potential_part import fit_potential_from_config, schedule_from_config
+from rlshape.trainers.recorder import RunRecorder
+from rlshape.trainers.run_folder import POTENTIAL_FILE, prepare_run_folder, restore_potential
+from rlshape.trainers.run_hooks import register_hooks
 from rlshape.trainers.steppers import NonFiniteLossError
 
 
@@ -177,14 +165,13 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
 
     # 1. Environments and demonstrations
     task = make_task(cfg, device)
-    env, eval_env, demos, action_spec = task.env, task.eval_env, task.demos, task.action_spec
+    env, demos, action_spec = task.env, task.demos, task.action_spec
     obs_dim, act_dim = task.observation_dim, task.action_dim
     validate_config(cfg, demos.shape[0])  # the demo batches against the demo set
     recorder = RunRecorder(run_dir, config, backends=cfg.logger.backends,
                            exp_name=exp_name or f"{algo}_shaping",
                            optimal_return=cfg.env.optimal_return)
-    hybrid = is_hybrid(cfg)
-    if hybrid and cfg.potential.kind != "none":
+    if is_hybrid(cfg) and cfg.potential.kind != "none":
         warnings.warn(f"method.bc_lambda={setting(cfg, 'method.bc_lambda')} with potential.kind="
                       f"{cfg.potential.kind}: the TD3+BC(λ) actor loss replaces the shaped "
                       "actor loss −(Q̃+Φ); use potential.kind=none for the eq 5.1 baseline",
@@ -210,11 +197,11 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
 
     # 4. Loss on the shaped MDP, or the stock loss without a potential
     parts = make_loss(cfg, nets, potential, schedule, action_spec)
-    loss, target_updater = parts.loss, parts.target_updater
+    loss = parts.loss
 
     # 5. Replay: 1-step (+ n-step) buffer, demo buffers, cached Φ(s,a); the acting policy
     rp = make_replay_and_policy(cfg, loss, actor, potential, demos, action_spec, device)
-    replay, acting, reference = rp.replay, rp.acting, rp.reference
+    replay = rp.replay
     collector = Collector(env, rp.policy, frames_per_batch=cfg.env.frames_per_batch,
                           total_frames=cfg.env.total_frames, device=device,
                           init_random_frames=cfg.env.init_random_frames,
@@ -223,58 +210,15 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
     # 6. The Trainer: stepper, then the hooks in the order they act on a batch
     stepper = make_stepper(cfg, parts, replay)
     trainer = _trainer(cfg, collector, loss, stepper)
-
-    bc = None
-    if cfg.bc.epochs > 0:
-        bc = BCPretrainHook(partial(pretrain_bc, actor, demos.to(device), epochs=cfg.bc.epochs,
-                                    batch_size=cfg.bc.batch_size, lr=cfg.bc.lr,
-                                    progress=cfg.progress, seed=cfg.seed, **nets.bc_kwargs),
-                            target_updater)
-        bc.register(trainer)
-    if reference is not None:  # after BC: the reference is the BC actor, then frozen
-        ReferenceProposalHook(reference, actor, replay=replay, loss=loss).register(trainer)
-    ckpt_cfg = cfg.get("checkpoint") or {}
-    checkpointing = CheckpointHook(run_dir / "checkpoints", every=ckpt_cfg.get("every"),
-                                   keep=int(ckpt_cfg.get("keep", 2)),
-                                   on_signal=bool(ckpt_cfg.get("on_signal", True)),
-                                   extras=checkpoint_extras(config, potential))
-    diag_demos = demos[torch.randperm(demos.shape[0], generator=torch.Generator().manual_seed(0))
-                       [:256]].to(device)
-
-    def extra_columns(step: int) -> dict:
-        if algo == "sac":
-            return {"alpha": loss.log_alpha.exp().item(), "potential_scale": schedule(step)}
-        row = {"potential_scale": schedule(step),
-               "potential_k": float(potential.scale) if potential is not None else 0.0}
-        if isinstance(acting, ProposalPolicy):  # share of states where π_ref's action won
-            row["proposal/reference_share"] = round(acting.reference_share, 4)
-            acting.reset_share()
-        if cfg.diagnostics and len(replay) > 0:  # ∇Q̃ vs ∇Φ at π(s), drift from the demos
-            diag = actor_diagnostics(loss, actor, replay.buffer.sample(), diag_demos)
-            row.update({f"diag/{k}": round(v, 5) for k, v in diag.items()})
-        return row
-
-    evaluation = EvaluationHook(
-        recorder, partial(evaluate, eval_env, acting, num_episodes=cfg.env.eval_episodes,
-                          max_steps=cfg.env.horizon),
-        every=cfg.env.eval_every, total_frames=cfg.env.total_frames, extra=extra_columns)
-    evaluation.register(trainer)
-    if algo == "td3" and target_update_mode(cfg, section) == "epoch":  # Algorithm 2 l.20-22
-        TargetUpdateHook(target_updater).register(trainer)
-    ShapingReplayHook(replay, clear_nstep=bool(section.get("nstep_clear", False)),
-                      device=device).register(trainer)
-    if potential is not None:
-        ScaleScheduleHook(loss).register(trainer)
-    if not hybrid:  # −(Q̃ + Φ) on RL and demo states (eq 4.7, §4.4.2)
-        DemoActorStates(replay, actor.in_keys).register(trainer)
-    LossLogHook(recorder, ("loss_qvalue",) if algo == "td3" else ("loss_qvalue", "loss_actor")
-                ).register(trainer)
-    checkpointing.register(trainer)
+    hooks = register_hooks(trainer, cfg, task=task, nets=nets, parts=parts, rp=rp,
+                           potential=potential, schedule=schedule, recorder=recorder,
+                           run_dir=run_dir, config=config, device=device)
 
     # 7. The run; make_shaping_trainer loads the checkpoint into it when resuming
     name = "TD3" if algo == "td3" else "SAC"
-    return ShapingRun(cfg, run_dir, trainer, recorder, actor, loss, replay, evaluation,
-                      checkpointing, bc, save_actor=algo == "td3", policy=acting, env=env,
+    return ShapingRun(cfg, run_dir, trainer, recorder, actor, loss, replay, hooks.evaluation,
+                      hooks.checkpointing, hooks.bc, save_actor=algo == "td3", policy=rp.acting,
+                      env=env,
                       demo_source=task.demo_source,
                       title=f"{name}+shaping ({cfg.potential.kind}) on {cfg.env.name}, "
                             f"seed {cfg.seed}")
