@@ -128,9 +128,9 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - env=peg3d
-    - method=shaping_gan_ref
+    - method=shaping_nf_ref
     - demos.quality=suboptimal
-    - seed=1
+    - seed=3
     - skip_done=true
     - progress=false
     - checkpoint.every=20000
@@ -138,7 +138,7 @@ hydra:
   job:
     name: td3_shaping
     chdir: false
-    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=peg3d,method=shaping_gan_ref,progress=false,resume=true,seed=1,skip_done=true
+    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=peg3d,method=shaping_nf_ref,progress=false,resume=true,seed=3,skip_done=true
     id: ???
     num: ???
     config_name: td3_shaping
@@ -165,7 +165,7 @@ hydra:
       provider: schema
     output_dir: ???
     choices:
-      method: shaping_gan_ref
+      method: shaping_nf_ref
       env: peg3d
       hydra/env: default
       hydra/callbacks: null
@@ -191,8 +191,8 @@ env:
   eval_every: 4000
   eval_episodes: 10
   demo_episodes: 50
-method_name: shaping_gan_ref
-seed: 1
+method_name: shaping_nf_ref
+seed: 3
 device: auto
 threads: auto
 progress: false
@@ -212,7 +212,7 @@ demos:
   path: null
   minari: null
 potential:
-  kind: gan
+  kind: nf
   ensemble: 2
   scale: auto
   auto_scale_rule: gradient
