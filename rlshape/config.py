@@ -30,18 +30,20 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import torch
 
 POTENTIAL_KINDS: tuple[str, ...] = ("nf", "flow", "gan", "none")
 
+#: the keys of ``potential.fit`` (each ``null``: the potential's own default)
+FIT_KEYS: tuple[str, ...] = ("epochs", "grad_penalty", "val_fraction", "action_smoothing",
+                             "observation_smoothing", "action_std_floor", "offset_margin")
+
 #: the flat key names of earlier versions → their place in the grouped config; the
 #: recipes accept the old names on the command line (:func:`rename_overrides`)
 ALIASES: dict[str, str] = {
-    **{f"potential.{k}": f"potential.fit.{k}" for k in (
-        "epochs", "grad_penalty", "val_fraction", "action_smoothing",
-        "observation_smoothing", "action_std_floor", "offset_margin")},
+    **{f"potential.{k}": f"potential.fit.{k}" for k in FIT_KEYS},
     **{f"potential.auto_scale_{k}": f"potential.auto_scale.{k}"
        for k in ("rule", "gradient", "target")},
     **{f"potential.{k}": f"experimental.{k}"
@@ -59,9 +61,7 @@ ALIASES: dict[str, str] = {
 DEFAULTS: dict[str, Any] = {
     "potential.auto_scale.rule": "gradient", "potential.auto_scale.gradient": 1.0,
     "potential.auto_scale.target": 0.2,
-    **{f"potential.fit.{k}": None for k in (
-        "epochs", "grad_penalty", "val_fraction", "action_smoothing",
-        "observation_smoothing", "action_std_floor", "offset_margin")},
+    **{f"potential.fit.{k}": None for k in FIT_KEYS},
     "method.bc_lambda": None, "method.q_filter": False,
     "experimental.negatives": None, "experimental.floor_margin": None,
     "experimental.compute_dtype": None, "experimental.distill": False,
@@ -84,26 +84,34 @@ def setting(cfg: Any, key: str) -> Any:
 _OVERRIDE = re.compile(r"^(\+{0,2}|~)([A-Za-z_][\w.]*)(=.*)?$", re.S)
 
 
-def regroup_config(cfg: Any) -> Any:
+def _put(tree: dict, key: str, value: Any) -> None:
+    """Set the dotted ``key`` of the nested dict ``tree`` to ``value`` unless it is
+    set already (missing groups are created)."""
+    *parents, leaf = key.split(".")
+    for part in parents:
+        tree = tree.setdefault(part, {})
+    tree.setdefault(leaf, value)
+
+
+def regroup_config(cfg: Any, defaults_for: Iterable[str] = ()) -> Any:
     """A copy of ``cfg`` (a dict or OmegaConf config) with every key at an old flat
     place (:data:`ALIASES`, e.g. ``potential.epochs``, ``td3.bc_lambda``) moved to its
     new one; a config already in the grouped layout comes back unchanged. Reads
-    configs written by earlier versions, e.g. a run's ``summary.json``."""
+    configs written by earlier versions, e.g. a run's ``summary.json``. Each key of
+    ``defaults_for`` that has a :data:`DEFAULTS` entry and is still missing gets
+    that default (what a run of an earlier version, which lacked it, ran with)."""
     from omegaconf import OmegaConf
 
     tree = OmegaConf.to_container(cfg, resolve=False) if OmegaConf.is_config(cfg) else \
         OmegaConf.to_container(OmegaConf.create(dict(cfg)), resolve=False)
     for old, new in ALIASES.items():
         head, _, leaf = old.rpartition(".")
-        node = tree.get(head) if isinstance(tree, dict) else None
-        if not isinstance(node, dict) or leaf not in node:
-            continue
-        value = node.pop(leaf)
-        target = tree
-        *parents, last = new.split(".")
-        for part in parents:
-            target = target.setdefault(part, {})
-        target.setdefault(last, value)
+        node = tree.get(head)
+        if isinstance(node, dict) and leaf in node:
+            _put(tree, new, node.pop(leaf))
+    for key in defaults_for:
+        if key in DEFAULTS and not _lookup(tree, key)[0]:
+            _put(tree, key, DEFAULTS[key])
     return OmegaConf.create(tree)
 
 
@@ -381,5 +389,5 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
         raise ValueError("inconsistent config:\n  " + "\n  ".join(dict.fromkeys(problems)))
 
 
-__all__ = ["ALIASES", "DEFAULTS", "POTENTIAL_KINDS", "RANGES", "device_problem",
+__all__ = ["ALIASES", "DEFAULTS", "FIT_KEYS", "POTENTIAL_KINDS", "RANGES", "device_problem",
            "range_problems", "regroup_config", "rename_overrides", "setting", "validate_config"]

@@ -48,11 +48,12 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
 
     # options every potential takes, then those of one kind only (the others'
     # constructors do not accept them)
-    own = {"nf": ("fit.offset_margin",), "flow": ("fit.offset_margin",),
-           "gan": ("negatives", "floor_margin")}.get(kind, ())
-    names = ("fit.action_smoothing", "fit.observation_smoothing", "fit.action_std_floor", *own)
-    extra = {name.rpartition(".")[2]: float(value) for name in names if (value := opt(
-        f"potential.{name}" if name.startswith("fit.") else f"experimental.{name}")) is not None}
+    own = {"nf": ("potential.fit.offset_margin",), "flow": ("potential.fit.offset_margin",),
+           "gan": ("experimental.negatives", "experimental.floor_margin")}.get(kind, ())
+    keys = ("potential.fit.action_smoothing", "potential.fit.observation_smoothing",
+            "potential.fit.action_std_floor", *own)
+    extra = {key.rpartition(".")[2]: float(value) for key in keys
+             if (value := opt(key)) is not None}
     if kind in ("nf", "flow") and "action_smoothing" not in extra and exploration_noise:
         extra["action_smoothing"] = float(exploration_noise)
     auto = section.scale == "auto"

@@ -32,7 +32,7 @@ from typing import Any
 
 import torch
 
-from rlshape.config import DEFAULTS, regroup_config
+from rlshape.config import regroup_config
 from rlshape.trainers.recorder import PARTIAL_OUTPUTS, clear_partial_run
 from rlshape.trainers.checkpoint import LATEST, checkpoint_names, latest_checkpoint
 
@@ -135,22 +135,12 @@ def prepare_run_folder(run_dir: str | Path, config: dict[str, Any]) -> Path | No
 
 
 def _current_layout(saved: dict, current: dict) -> dict:
-    """A recorded config in today's grouped layout: keys at their old flat places
-    moved (:func:`rlshape.config.regroup_config`), and the optional keys of
-    ``current`` that did not exist yet filled with their defaults, which is what the
-    old run ran with."""
+    """A recorded config in today's grouped layout (:func:`rlshape.config.regroup_config`),
+    with the optional keys of ``current`` that did not exist yet at their defaults."""
     from omegaconf import OmegaConf
 
-    tree = OmegaConf.to_container(regroup_config(saved), resolve=False)
-    have = _flatten(tree)
-    for key in _flatten(current):
-        if key in DEFAULTS and key not in have:
-            node = tree
-            *parents, leaf = key.split(".")
-            for part in parents:
-                node = node.setdefault(part, {})
-            node[leaf] = DEFAULTS[key]
-    return tree
+    return OmegaConf.to_container(regroup_config(saved, defaults_for=_flatten(current)),
+                                  resolve=False)
 
 
 def check_resume_config(path: Path, config: dict[str, Any]) -> None:
