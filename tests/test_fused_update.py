@@ -224,6 +224,17 @@ def test_fused_potential_follows_weight_changes_and_trainable_members():
     assert out.requires_grad
 
 
+def test_fused_potential_broadcasts_states_against_several_actions():
+    """One state set, several actions per state (the acting policy's candidates):
+    the fused path broadcasts them as the members do."""
+    ens = _members("flow", 2)
+    obs, act = torch.randn(5, 3), torch.rand(2, 5, 2) * 2 - 1
+    out = ens.potential(obs, act)
+    assert out.shape == (2, 5, 1) and ens.__dict__["_fused_cache"][0] is not None
+    ref = torch.stack([ens.potential(obs, a) for a in act])
+    torch.testing.assert_close(out, ref, rtol=1e-6, atol=1e-6)
+
+
 @pytest.mark.parametrize("kind", ["flow", "gan"])
 def test_bf16_compute_dtype_is_opt_in_close_and_differentiable(kind):
     """Opt-in ``compute_dtype``: the fused matmuls in bf16, Φ and ∇ₐΦ within bf16

@@ -82,19 +82,32 @@ class FusedPotential:
             return None
         return fused if fused._probe() else None
 
-    def _tensors(self) -> list[Tensor]:
-        """Every parameter and buffer of the members, read from the submodules' own
-        dicts: a replaced or updated tensor changes :meth:`_version`."""
-        return [t for mod in self._modules for d in (mod._parameters, mod._buffers)
-                for t in d.values() if t is not None]
+    def _state(self) -> tuple[tuple, bool]:
+        """``(version key, trainable)`` in one pass over every parameter and buffer of
+        the members, read from the submodules' own dicts (a replaced or updated
+        tensor changes the key); ``trainable``: a parameter requires grad (then the
+        members must not be fused). One pass, because at the acting policy's one
+        state per call this check costs as much as a layer."""
+        key, trainable = [], False
+        for mod in self._modules:
+            for t in mod._parameters.values():
+                if t is not None:
+                    key.append((id(t), t._version))
+                    trainable = trainable or t.requires_grad
+            for t in mod._buffers.values():
+                if t is not None:
+                    key.append((id(t), t._version))
+        return tuple(key), trainable
 
-    def trainable(self) -> bool:
-        """Whether any member's parameter requires grad (then it must not be fused)."""
-        return any(t.requires_grad for mod in self._modules for t in mod._parameters.values()
-                   if t is not None)
-
-    def _version(self) -> tuple:
-        return tuple((id(t), t._version) for t in self._tensors())
+    def ready(self) -> bool:
+        """``False`` while a member is trainable; else rebuild the stacked copies if a
+        member's tensors changed since they were made, and ``True``."""
+        key, trainable = self._state()
+        if trainable:
+            return False
+        if key != self._key:
+            self._refresh()
+        return True
 
     @torch.no_grad()
     def _refresh(self) -> None:
@@ -106,7 +119,7 @@ class FusedPotential:
         self.inv_scale = 1 / torch.stack([torch.cat([x.obs_scale, x.act_scale], -1)
                                           for x in n]).unsqueeze(1)
         self.form = type(ms[0]).stack_frozen(ms, self.compute_dtype)
-        self._key = self._version()
+        self._key = self._state()[0]
 
     def _probe(self) -> bool:
         m0 = self.members[0]
@@ -134,8 +147,11 @@ class FusedPotential:
 
     # ---------------------------------------------------------------- evaluation
     def __call__(self, observation: Tensor, action: Tensor) -> Tensor:
-        if self._version() != self._key:
+        if self._state()[0] != self._key:
             self._refresh()
+        return self._evaluate(observation, action)
+
+    def _evaluate(self, observation: Tensor, action: Tensor) -> Tensor:
         x = torch.cat([observation, action], -1)  # [N, D]
         x = ((x - self.loc) * self.inv_scale).clamp_(-self.clip, self.clip)  # [K, N, D]
         return self.members[0].stacked_raw(self.form, x, self._mlp)
@@ -155,7 +171,7 @@ def fused_raw(owner: nn.Module, members: Sequence[nn.Module], observation: Tenso
             cache[0] is not None and cache[0].members != list(members)):
         cache = None
     if cache is not None and cache[0] is not None:
-        if cache[0].trainable():
+        if not cache[0].ready():  # a member became trainable
             return None
     elif any(p.requires_grad for m in members for p in m.parameters()):
         return None
@@ -172,11 +188,13 @@ def fused_raw(owner: nn.Module, members: Sequence[nn.Module], observation: Tenso
         return None
     m0 = members[0]
     _check_sizes(observation, action, m0.observation_dim, m0.action_dim)
-    batch = torch.broadcast_shapes(observation.shape[:-1], action.shape[:-1])
+    batch = observation.shape[:-1]
+    if action.shape[:-1] != batch:  # torch.broadcast_shapes is slow for one state
+        batch = torch.broadcast_shapes(batch, action.shape[:-1])
     ref = m0.normalizer.obs_loc
     obs = observation.to(ref).expand(*batch, m0.observation_dim).reshape(-1, m0.observation_dim)
     act = action.to(ref).expand(*batch, m0.action_dim).reshape(-1, m0.action_dim)
-    return fused(obs, act).reshape(len(members), *batch, 1)
+    return fused._evaluate(obs, act).reshape(len(members), *batch, 1)
 
 
 def _versions(members: Sequence[nn.Module]) -> tuple:
