@@ -231,3 +231,28 @@ def test_default_out_is_outside_the_repository(monkeypatch, tmp_path):
     monkeypatch.setenv("RLSHAPE_RUNS", str(tmp_path))
     assert module.default_out() == tmp_path / "sample_efficiency"
     assert module.parse_args([])[0].out == tmp_path / "sample_efficiency"
+
+
+def test_threads_compare_runs_each_count_alone_and_busy(monkeypatch, tmp_path):
+    """``benchmarks/threads.py --compare``: every thread count runs once alone and once
+    beside the competitor, and each row carries that count's busy / idle ratio."""
+    threads = load("threads")
+    calls = []
+
+    def fake_run(count, overrides, competitor):
+        calls.append((count, competitor))
+        return {("auto", False): 100.0, ("auto", True): 130.0,
+                (2, False): 90.0, (2, True): 450.0}[(count, competitor)]
+
+    monkeypatch.setattr(threads, "run_once", fake_run)
+    result = threads.main(["--threads", "auto", "2", "--compare", "--out", str(tmp_path),
+                           "--", "env.total_frames=400"])
+    assert calls == [("auto", False), ("auto", True), (2, False), (2, True)]
+    ratios = {(r["threads"], r["competitor"]): r["busy_over_idle"] for r in result["rows"]}
+    assert ratios == {("auto", False): 1.3, ("auto", True): 1.3,
+                      (2, False): 5.0, (2, True): 5.0}
+    assert result["overrides"] == ["env.total_frames=400"]
+    assert (tmp_path / "threads_compare.json").exists()
+    assert (tmp_path / "threads_compare.png").exists()
+    with pytest.raises(SystemExit):
+        threads.main(["--threads", "0", "--out", str(tmp_path)])
