@@ -377,6 +377,8 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     elif section.get("proposal_rule", "confident") not in SELECTION_RULES:
         problems.append(f"td3.proposal_rule={section.get('proposal_rule')!r} must be one of "
                         f"{', '.join(SELECTION_RULES)}")
+    elif not 0.0 < float(section.get("proposal_until", 1.0)) <= 1.0:
+        problems.append(f"td3.proposal_until={section.get('proposal_until')} must be in (0, 1]")
     elif proposal == "bc" and (bc is None or bc.epochs <= 0):
         problems.append("td3.proposal=bc needs bc.epochs > 0 (the reference is the BC actor)")
     if bc is not None and bc.get("only") and bc.get("epochs", 1) <= 0:

@@ -234,7 +234,7 @@ def test_reference_hook_copies_once_and_checkpoints_the_reference():
 
 
 def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False,
-         init="auto", bound="auto", fraction=0.25):
+         init="auto", bound="auto", fraction=0.25, until=1.0):
     return OmegaConf.create({
         "env": {"name": "reach2d", "horizon": 20},
         "potential": {"kind": kind},
@@ -242,7 +242,8 @@ def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False,
         "method": {"bc_lambda": bc_lambda},
         "experimental": {"return_bound": bound},
         "td3": {"proposal": proposal, "nstep": 1, "gamma": 0.95, "demo_batch_size": 8,
-                "critic_init": init, "demo_critic_fraction": fraction},
+                "critic_init": init, "demo_critic_fraction": fraction,
+                "proposal_until": until},
     })
 
 
@@ -448,3 +449,43 @@ def test_acting_on_plain_tensors_matches_the_modules(tmp_path):
     out = policy(td.clone())["action"]
     policy.__dict__["_plain_ok"] = False  # the modules' path: the same choice
     torch.testing.assert_close(policy(td.clone())["action"], out, rtol=1e-5, atol=1e-6)
+
+
+def test_hand_over_lets_pi_act_alone_and_counts_its_states():
+    loss, actor, _ = shaped_loss()
+    ref = ReferenceProposal(other_actor(11))
+    obs = torch.randn(64, OBS)
+    td = TensorDict({"observation": obs}, [64])
+    policy = ProposalPolicy(actor, ref, loss)
+    mixed = policy(td.clone())["action"]
+    rl = actor(td.clone())["action"]
+    assert policy.reference_acts and 0.0 < policy.reference_share < 1.0
+    assert not torch.equal(mixed, rl)  # π_ref acts on some states
+    policy.reset_share()
+    policy.hand_over()
+    torch.testing.assert_close(policy(td.clone())["action"], rl, rtol=0, atol=0)
+    assert policy.reference_share == 0.0 and policy._seen == 64
+
+
+def test_handover_hook_fires_once_at_its_frame_count_and_recipe_wires_it(tmp_path):
+    from types import SimpleNamespace
+    from rlshape.trainers.hooks import ProposalHandoverHook
+    from test_trainers import build, metrics
+
+    calls = []
+    trainer = SimpleNamespace(collected_frames=0, register_op=lambda *a: None)
+    hook = ProposalHandoverHook(SimpleNamespace(hand_over=lambda: calls.append(1)),
+                                at_frames=400)
+    hook.register(trainer)
+    for frames in (0, 200, 399, 400, 600, 800):
+        trainer.collected_frames = frames
+        hook()
+    assert calls == [1]
+    with pytest.raises(ValueError, match=r"td3.proposal_until=0.0 must be in \(0, 1\]"):
+        validate_config(_cfg(until=0.0), 100)
+    run = build(tmp_path, "td3.proposal=auto", "td3.proposal_until=0.5")
+    assert run.policy.reference_acts
+    run.train()
+    assert not run.policy.reference_acts  # handed over at half of the run's env steps
+    shares = [float(r["proposal/reference_share"]) for r in metrics(tmp_path)]
+    assert shares[-1] == 0.0, shares  # the last evaluation row: π alone since the hand-over

@@ -19,7 +19,14 @@ actor's, and the critic decides between them by the *total* value
 * bootstrap target (eq 4.6): ``ỹ = r − k·Φ(s,a) + γ(1−term)·max_{a' ∈ {π'(s')+ε,
   π_ref(s')}} min_i Q'_tot,i(s', a')`` (:meth:`FusedTD3.set_bootstrap_proposal`).
 
-The RL actor's own loss is unchanged (eq 4.7). Why "confident": π is trained to
+The RL actor's own loss is unchanged (eq 4.7). :meth:`ProposalPolicy.hand_over` ends
+the competition in acting and evaluation: from then on π acts alone, as the thesis's
+TD3 does (recipe key ``td3.proposal_until``, a fraction of the run's env steps; 1.0,
+the default, never hands over). Why: late in a run the per-state choice mixes the two
+policies within an episode, and that mixture can be worse than π alone (measured on a
+PickAndPlace GAN run at 120k and 140k env steps, 50 episodes each: success 0.98 and
+0.92 mixed, 1.0 and 1.0 for π alone, with returns −7.7 / −7.5 against −7.2 / −6.9).
+The bootstrap target keeps its proposal. Why "confident": π is trained to
 climb ``Q_tot``, so wherever the critic is still flat and noisy π(s) scores
 higher than π_ref(s) by construction, and a greedy choice hands control to a
 drifted actor before the critic can tell the two apart (measured on
@@ -96,7 +103,8 @@ class ProposalPolicy(TensorDictModuleBase):
 
     Keys: reads the actor's in_keys, writes its action key. :attr:`reference_share`
     is the share of calls (states) where π_ref's action won since the last
-    :meth:`reset_share`.
+    :meth:`reset_share`. After :meth:`hand_over` π acts alone (:attr:`reference_acts`
+    is ``False``; the share counts those states as π's).
     """
 
     def __init__(self, actor: TensorDictModuleBase, proposal: ReferenceProposal,
@@ -113,6 +121,12 @@ class ProposalPolicy(TensorDictModuleBase):
         self.in_keys = list(actor.in_keys)
         self.out_keys = [actor.out_keys[-1]]
         self._chosen, self._seen = 0, 0
+        #: whether π_ref still competes with π (``False`` after :meth:`hand_over`)
+        self.reference_acts = True
+
+    def hand_over(self) -> None:
+        """From now on π acts alone: no candidate scoring, π's action is written."""
+        self.reference_acts = False
 
     @property
     def reference_share(self) -> float:
@@ -144,6 +158,9 @@ class ProposalPolicy(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         action_key = self.out_keys[0]
         obs = tensordict.get(self.proposal.in_key)
+        if not self.reference_acts:
+            self._seen += obs[..., 0].numel()
+            return self.actor(tensordict)
         plain = self._plain_actions(obs)
         if plain is not None:
             rl, ref = plain

@@ -280,6 +280,47 @@ class ReferenceProposalHook(TrainerHookBase):
         trainer.register_module(name, self)
 
 
+class ProposalHandoverHook(TrainerHookBase):
+    """Hand the acting over to π alone once ``at_frames`` env steps are collected
+    (:meth:`~rlshape.objectives.proposals.ProposalPolicy.hand_over`; recipe key
+    ``td3.proposal_until``). Checked before each batch's updates, so the next batch
+    and every later evaluation act with π; stateless, as a resumed run re-derives it
+    from the Trainer's frame count.
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> trainer = SimpleNamespace(collected_frames=0, register_op=lambda *a: None)
+        >>> acting = SimpleNamespace(hand_over=lambda: print("π acts alone"))
+        >>> hook = ProposalHandoverHook(acting, at_frames=1000)
+        >>> hook.register(trainer)
+        >>> hook()
+        >>> trainer.collected_frames = 1000
+        >>> hook()
+        π acts alone
+        >>> hook()
+    """
+
+    def __init__(self, acting: Any, *, at_frames: int) -> None:
+        self.acting, self.at_frames = acting, int(at_frames)
+        self.done = False
+        self._trainer: Any = None
+
+    def __call__(self) -> None:
+        if not self.done and self._trainer.collected_frames >= self.at_frames:
+            self.acting.hand_over()
+            self.done = True
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        return
+
+    def register(self, trainer: Any, name: str = "proposal_handover") -> None:
+        self._trainer = trainer
+        trainer.register_op("pre_optim_steps", self)
+
+
 class TargetUpdateHook(TrainerHookBase):
     """One ``target_updater.step()`` after the optimisation steps of each
     collected batch (Algorithm 2 lines 20-22).
