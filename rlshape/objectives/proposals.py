@@ -25,7 +25,7 @@ TD3 does (recipe key ``td3.proposal_until``, a fraction of the run's env steps; 
 the default, never hands over). Why: late in a run the per-state choice mixes the two
 policies within an episode, and that mixture can be worse than π alone (measured on a
 PickAndPlace GAN run at 120k and 140k env steps, 50 episodes each: success 0.98 and
-0.92 mixed, 1.0 and 1.0 for π alone, with returns −7.7 / −7.5 against −7.2 / −6.9).
+0.96 mixed, 1.0 and 1.0 for π alone, with returns −7.7 / −7.3 against −7.2 / −6.7).
 The bootstrap target keeps its proposal. Why "confident": π is trained to
 climb ``Q_tot``, so wherever the critic is still flat and noisy π(s) scores
 higher than π_ref(s) by construction, and a greedy choice hands control to a
