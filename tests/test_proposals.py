@@ -234,7 +234,7 @@ def test_reference_hook_copies_once_and_checkpoints_the_reference():
 
 
 def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False,
-         init="auto", bound="auto", fraction=0.25, until=1.0):
+         init="auto", bound="auto", fraction=0.25, until=None):
     return OmegaConf.create({
         "env": {"name": "reach2d", "horizon": 20},
         "potential": {"kind": kind},
@@ -481,11 +481,14 @@ def test_handover_hook_fires_once_at_its_frame_count_and_recipe_wires_it(tmp_pat
         trainer.collected_frames = frames
         hook()
     assert calls == [1]
-    with pytest.raises(ValueError, match=r"td3.proposal_until=0.0 must be in \(0, 1\]"):
-        validate_config(_cfg(until=0.0), 100)
-    run = build(tmp_path, "td3.proposal=auto", "td3.proposal_until=0.5")
+    for bad in (0, -5, 0.5, True, "later"):
+        with pytest.raises(ValueError, match="td3.proposal_until=.* must be a number of env "
+                                             "steps > 0 or null"):
+            validate_config(_cfg(until=bad), 100)
+    validate_config(_cfg(until=120000), 100)
+    run = build(tmp_path, "td3.proposal=auto", "td3.proposal_until=400")
     assert run.policy.reference_acts
     run.train()
-    assert not run.policy.reference_acts  # handed over at half of the run's env steps
+    assert not run.policy.reference_acts  # handed over after 400 of the run's 600 env steps
     shares = [float(r["proposal/reference_share"]) for r in metrics(tmp_path)]
     assert shares[-1] == 0.0, shares  # the last evaluation row: π alone since the hand-over

@@ -71,10 +71,9 @@ def register_hooks(trainer: Any, cfg: Any, *, task: Any, nets: Networks, parts: 
         bc.register(trainer)
     if reference is not None:  # after BC: the reference is the BC actor, then frozen
         ReferenceProposalHook(reference, actor, replay=replay, loss=loss).register(trainer)
-        until = float(section.get("proposal_until", 1.0))
-        if until < 1.0 and isinstance(acting, ProposalPolicy):  # then π acts alone
-            ProposalHandoverHook(acting, at_frames=round(until * cfg.env.total_frames)
-                                 ).register(trainer)
+        until = section.get("proposal_until")
+        if until is not None and isinstance(acting, ProposalPolicy):  # then π acts alone
+            ProposalHandoverHook(acting, at_frames=int(until)).register(trainer)
     ckpt_cfg = cfg.get("checkpoint") or {}
     checkpointing = CheckpointHook(run_dir / "checkpoints", every=ckpt_cfg.get("every"),
                                    keep=int(ckpt_cfg.get("keep", 2)),
