@@ -56,7 +56,8 @@ ALIASES: dict[str, str] = {
 }
 
 #: the value of an optional key where a config lacks it (the values of
-#: ``recipes/config/td3_shaping.yaml``; read through :func:`setting` by the
+#: ``recipes/config/td3_shaping.yaml``, except ``td3.proposal_until``: a config written
+#: before that key existed never handed over; read through :func:`setting` by the
 #: validation and by the code that builds the run alike)
 DEFAULTS: dict[str, Any] = {
     "potential.auto_scale.rule": "gradient", "potential.auto_scale.gradient": 1.0,
@@ -66,7 +67,7 @@ DEFAULTS: dict[str, Any] = {
     "experimental.negatives": None, "experimental.floor_margin": None,
     "experimental.compute_dtype": None, "experimental.distill": False,
     "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
-    "experimental.return_bound": "none",
+    "experimental.return_bound": "none", "td3.proposal_until": None,
 }
 
 
@@ -382,7 +383,7 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     elif section.get("proposal_rule", "confident") not in SELECTION_RULES:
         problems.append(f"td3.proposal_rule={section.get('proposal_rule')!r} must be one of "
                         f"{', '.join(SELECTION_RULES)}")
-    elif not _steps_or_none(section.get("proposal_until")):
+    elif not _steps_or_none(setting(cfg, "td3.proposal_until")):
         problems.append(f"td3.proposal_until={section.get('proposal_until')!r} must be a "
                         "number of env steps > 0 or null (never)")
     elif proposal == "bc" and (bc is None or bc.epochs <= 0):

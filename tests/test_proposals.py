@@ -333,6 +333,7 @@ def test_shipped_recipe_config_uses_the_reference_and_keeps_the_thesis_one_overr
 
     cfg = compose()  # the default: shaped NF potential on a BC-initialised actor
     assert use_proposal(cfg) and cfg.td3.proposal_rule == "confident"
+    assert cfg.td3.proposal_until == 120000  # π alone for the robot tasks' last 40k steps
     assert critic_start(cfg, cfg.td3) == pytest.approx(-1.0 / (1.0 - cfg.td3.gamma))
     assert actor_learning_rate(cfg, cfg.td3) == pytest.approx(1e-4)
     assert target_update_mode(cfg, cfg.td3) == "step"
@@ -385,6 +386,7 @@ def test_reference_presets_bundle_the_measured_options(kind):
     cfg = compose(f"method=shaping_{kind}_ref")
     assert cfg.method_name == f"shaping_{kind}_ref" and cfg.potential.kind == kind
     assert use_proposal(cfg) and cfg.td3.proposal_rule == "confident"
+    assert cfg.td3.proposal_until == 120000  # π alone for the robot tasks' last 40k steps
     assert critic_start(cfg, cfg.td3) == pytest.approx(-1.0 / (1.0 - cfg.td3.gamma))
     assert cfg.td3.actor_lr == pytest.approx(1e-4) and cfg.td3.target_update == "step"
     assert not use_return_bound(cfg)
@@ -492,3 +494,20 @@ def test_handover_hook_fires_once_at_its_frame_count_and_recipe_wires_it(tmp_pat
     assert not run.policy.reference_acts  # handed over after 400 of the run's 600 env steps
     shares = [float(r["proposal/reference_share"]) for r in metrics(tmp_path)]
     assert shares[-1] == 0.0, shares  # the last evaluation row: π alone since the hand-over
+
+
+def test_a_checkpoint_from_before_the_handover_key_resumes_only_without_it():
+    """A run recorded before ``td3.proposal_until`` existed never handed over: resuming
+    it under today's default (120000) is refused, naming the key; with the old
+    behaviour asked for (``null``) it is accepted."""
+    from omegaconf import OmegaConf
+    from rlshape.trainers.run_folder import _current_layout, config_differences
+    from test_trainers import compose
+
+    current = OmegaConf.to_container(compose(), resolve=True)
+    saved = OmegaConf.to_container(compose(), resolve=True)
+    del saved["td3"]["proposal_until"]
+    diffs = config_differences(_current_layout(saved, current), current)
+    assert diffs == [("td3.proposal_until", None, 120000)]
+    old = OmegaConf.to_container(compose("td3.proposal_until=null"), resolve=True)
+    assert config_differences(_current_layout(saved, old), old) == []

@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 import torch
 
+from rlshape.config import setting
 from rlshape.evaluation import evaluate
 from rlshape.objectives import actor_diagnostics, pretrain_bc
 from rlshape.objectives.proposals import ProposalPolicy
@@ -71,7 +72,7 @@ def register_hooks(trainer: Any, cfg: Any, *, task: Any, nets: Networks, parts: 
         bc.register(trainer)
     if reference is not None:  # after BC: the reference is the BC actor, then frozen
         ReferenceProposalHook(reference, actor, replay=replay, loss=loss).register(trainer)
-        until = section.get("proposal_until")
+        until = setting(cfg, "td3.proposal_until")
         if until is not None and isinstance(acting, ProposalPolicy):  # then π acts alone
             ProposalHandoverHook(acting, at_frames=int(until)).register(trainer)
     ckpt_cfg = cfg.get("checkpoint") or {}
