@@ -465,7 +465,9 @@ def test_hand_over_lets_pi_act_alone_and_counts_its_states():
     assert not torch.equal(mixed, rl)  # π_ref acts on some states
     policy.reset_share()
     policy.hand_over()
-    torch.testing.assert_close(policy(td.clone())["action"], rl, rtol=0, atol=0)
+    out = policy(td.clone())
+    torch.testing.assert_close(out["action"], rl, rtol=0, atol=0)
+    assert set(out.keys()) == {"observation", "action"}  # nothing but the action is written
     assert policy.reference_share == 0.0 and policy._seen == 64
 
 

@@ -157,9 +157,10 @@ class ProposalPolicy(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         action_key = self.out_keys[0]
         obs = tensordict.get(self.proposal.in_key)
-        if not self.reference_acts:
+        if not self.reference_acts:  # π alone: only its action is written, as below
             self._seen += obs[..., 0].numel()
-            return self.actor(tensordict)
+            rl = self.actor(tensordict.select(*self.in_keys).clone()).get(action_key)
+            return tensordict.set(action_key, rl)
         plain = self._plain_actions(obs)
         if plain is not None:
             rl, ref = plain
