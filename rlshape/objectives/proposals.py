@@ -21,8 +21,9 @@ actor's, and the critic decides between them by the *total* value
 
 The RL actor's own loss is unchanged (eq 4.7). :meth:`ProposalPolicy.hand_over` ends
 the competition in acting and evaluation: from then on π acts alone, as the thesis's
-TD3 does (recipe key ``td3.proposal_until``, in env steps; ``null`` never hands over). Why: late in a run the per-state choice mixes the two
-policies within an episode, and that mixture can be worse than π alone (measured on a
+TD3 does (recipe key ``td3.proposal_until``, in env steps, default 120000; ``null``
+never hands over). Why: late in a run the per-state choice mixes the two policies
+within an episode, and that mixture can be worse than π alone (measured on a
 PickAndPlace GAN run at 120k and 140k env steps, 50 episodes each: success 0.98 and
 0.96 mixed, 1.0 and 1.0 for π alone, with returns −7.7 / −7.3 against −7.2 / −6.7).
 The bootstrap target keeps its proposal. Why "confident": π is trained to
