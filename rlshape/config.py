@@ -304,11 +304,6 @@ def range_problems(cfg: Any) -> list[str]:
     return problems
 
 
-def _steps_or_none(value: Any) -> bool:
-    return value is None or (isinstance(value, int) and not isinstance(value, bool)
-                             and value > 0)
-
-
 def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     """Refuse a recipe config whose values are out of range, contradict each other
     or the task; ``ValueError`` lists every problem found.
@@ -383,9 +378,10 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     elif section.get("proposal_rule", "confident") not in SELECTION_RULES:
         problems.append(f"td3.proposal_rule={section.get('proposal_rule')!r} must be one of "
                         f"{', '.join(SELECTION_RULES)}")
-    elif not _steps_or_none(setting(cfg, "td3.proposal_until")):
-        problems.append(f"td3.proposal_until={section.get('proposal_until')!r} must be a "
-                        "number of env steps > 0 or null (never)")
+    elif not ((until := setting(cfg, "td3.proposal_until")) is None
+              or (type(until) is int and until > 0)):  # not a bool, not a float
+        problems.append(f"td3.proposal_until={until!r} must be a number of env steps > 0 "
+                        "or null (never)")
     elif proposal == "bc" and (bc is None or bc.epochs <= 0):
         problems.append("td3.proposal=bc needs bc.epochs > 0 (the reference is the BC actor)")
     if bc is not None and bc.get("only") and bc.get("epochs", 1) <= 0:
