@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> dict:
                              "ratio (busy_over_idle)")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "threads"))
     args = parser.parse_args(argv[:split])
+    args.threads = list(dict.fromkeys(args.threads))  # each count once
     overrides = argv[split + 1:]
     conditions = [False, True] if args.compare else [args.competitor]
     rows = []
