@@ -73,7 +73,7 @@ def register_hooks(trainer: Any, cfg: Any, *, task: Any, nets: Networks, parts: 
     if reference is not None:  # after BC: the reference is the BC actor, then frozen
         ReferenceProposalHook(reference, actor, replay=replay, loss=loss).register(trainer)
         until = setting(cfg, "td3.proposal_until")
-        if until is not None and isinstance(acting, ProposalPolicy):  # then π acts alone
+        if until is not None:  # then π acts alone (acting is the ProposalPolicy)
             ProposalHandoverHook(acting, at_frames=int(until)).register(trainer)
     ckpt_cfg = cfg.get("checkpoint") or {}
     checkpointing = CheckpointHook(run_dir / "checkpoints", every=ckpt_cfg.get("every"),
