@@ -73,6 +73,28 @@ def test_td3_shaping_solves_reach2d(tmp_path):
 
 
 @pytest.mark.slow
+def test_after_the_hand_over_pi_acts_alone_and_keeps_reach2d(tmp_path):
+    """``td3.proposal_until`` ends the reference's share of the acting, and π alone
+    then keeps learning the task. Reach-2D, sub-optimal demos, seed 0, hand-over at 8k
+    of 14k. Measured (235 s beside two other jobs): mixture 1.0 at 3k–7k; π alone 0.0 /
+    −19 at 8k and 9k (an early hand-over: π was not yet competent alone), then 1.0 at
+    every evaluation from 10k to 14k, −7.0 at the end; BC −15.0. Seed 1, same command:
+    1.0 at every evaluation from 2k, −7.0 at 14k."""
+    summary = run_recipe("td3_shaping.py", tmp_path, "env.total_frames=14000",
+                         "demos.quality=suboptimal", "seed=0", "td3.proposal_until=8000",
+                         timeout=2400)
+    rows = read_metrics(tmp_path)
+    share = {int(r["step"]): float(r["proposal/reference_share"]) for r in rows}
+    assert share[7000] > 0.1, share  # the reference acted before the hand-over
+    assert all(v == 0.0 for step, v in share.items() if step > 8000), share
+    bc_return = float(rows[0]["eval_return"])
+    assert summary["final_eval_success"] == 1.0
+    assert summary["final_eval_return"] >= bc_return + 5.0, (summary["final_eval_return"],
+                                                             bc_return)
+    assert all(float(r["eval_success"]) == 1.0 for r in rows[-3:]), rows[-3:]
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("script", ["td3_shaping.py"])
 def test_recipe_default_reaches_the_optimum(tmp_path, script):
     """The main job with no arguments: eval success 1.0 at the end (measured with
