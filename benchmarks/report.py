@@ -11,7 +11,8 @@ writes, per task and demo quality, next to ``runs/``:
 * ``<task>_<quality>.md``: per method the seeds, env steps to 90 % eval success
   per seed (the first evaluation with ``eval_success >= 0.9``; "not reached"
   otherwise), final eval success and return (mean ± std and per seed), the mean
-  (and lowest) eval success over all of each run's evaluations and the mean wall time;
+  (and lowest) eval success over all of each run's evaluations, the dip after step 0
+  and the first evaluation back at ≥ 0.9, and the mean wall time;
 * ``<task>_<quality>.json`` (the same, aggregated) and ``<task>_<quality>.csv``
   (one row per cell).
 
@@ -94,6 +95,40 @@ def steps_to_success(rows: Iterable[dict[str, float]],
     return None
 
 
+def dip_and_recovery(rows: Iterable[dict[str, float]], threshold: float = SUCCESS_THRESHOLD
+                     ) -> dict[str, float | int | None] | None:
+    """The lowest eval success after step 0 (RL's evaluations; step 0 is the BC actor
+    in BC-initialised runs), the step of its first occurrence, and the first later
+    evaluation with ``eval_success >= threshold`` (``None``: not regained; ``0`` steps
+    when the lowest is itself ≥ ``threshold``, i.e. no dip). ``None`` without an
+    evaluation after step 0.
+
+    >>> rows = [{"step": 0, "eval_success": 1.0}, {"step": 4000, "eval_success": 0.5},
+    ...         {"step": 8000, "eval_success": 0.0}, {"step": 12000, "eval_success": 1.0}]
+    >>> dip_and_recovery(rows)
+    {'min': 0.0, 'min_step': 8000, 'back_step': 12000}
+    """
+    rl = [r for r in rows if r.get("step", 0) > 0 and "eval_success" in r]
+    if not rl:
+        return None
+    low = min(r["eval_success"] for r in rl)
+    at = next(i for i, r in enumerate(rl) if r["eval_success"] == low)
+    if low >= threshold - 1e-9:
+        return {"min": low, "min_step": int(rl[at]["step"]), "back_step": 0}
+    back = next((int(r["step"]) for r in rl[at + 1:] if r["eval_success"] >= threshold - 1e-9),
+                None)
+    return {"min": low, "min_step": int(rl[at]["step"]), "back_step": back}
+
+
+def _fmt_dip(dip: dict[str, Any] | None) -> str:
+    if dip is None:
+        return "–"
+    if dip["back_step"] == 0:
+        return f"no dip (≥ {dip['min']:.1f})"
+    back = "not regained" if dip["back_step"] is None else f"{dip['back_step'] / 1000:g}k"
+    return f"{dip['min']:.1f} at {dip['min_step'] / 1000:g}k → {back}"
+
+
 def discover(out: Path) -> list[Cell]:
     """All cell folders ``<out>/runs/<task>/<quality>/<method>/seed<k>``."""
     cells = []
@@ -165,6 +200,8 @@ def summarize(cells: list[Cell], expected: set[tuple[str, str, str, int]] = froz
             successes = [r["eval_success"] for r in cell.rows if "eval_success" in r]
             entry["per_seed"][seed] = {
                 "steps_to_90": steps_to_success(cell.rows),
+                # no RL (BC): its rows repeat the cloned actor's score, nothing to dip
+                "dip": None if s.get("env_steps") == 0 else dip_and_recovery(cell.rows),
                 # the run's competence throughout, not only at its end: the mean and the
                 # lowest eval success over all of its evaluations (step 0 included)
                 "mean_eval_success": sum(successes) / len(successes) if successes else None,
@@ -200,13 +237,17 @@ def markdown_table(group: dict[str, Any]) -> str:
              f"Env steps to {SUCCESS_THRESHOLD:.0%} eval success: the first evaluation "
              f"with eval_success ≥ {SUCCESS_THRESHOLD}. Mean success over the run: the mean "
              f"eval success over all of a run's evaluations (its lowest in brackets). "
+             f"Dip → back: the lowest eval success after step 0 (where a BC-initialised "
+             f"run's BC actor is evaluated), its first step, and the first later "
+             f"evaluation at ≥ {SUCCESS_THRESHOLD}. "
              f"Mean ± std over the finished seeds. "
              f"Compute: {group['finished_cells']} finished cells, "
              f"{group['total_wall_time_s'] / 3600:.2f} h wall time summed over cells.",
              "", "| method | seeds | steps to 90 % success (per seed) | final success "
              "| final success per seed | final return | final return per seed "
-             "| mean success over the run per seed (min) | wall time (s) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| mean success over the run per seed (min) | dip → back at ≥ 0.9 (per seed) "
+             "| wall time (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     notes = []
     for method, e in group["methods"].items():
         ps = [e["per_seed"][s] for s in e["seeds"]]
@@ -217,11 +258,12 @@ def markdown_table(group: dict[str, Any]) -> str:
         run = ", ".join("–" if p["mean_eval_success"] is None else
                         f"{p['mean_eval_success']:.2f} ({p['min_eval_success']:.1f})"
                         for p in ps) or "–"
+        dips = "; ".join(_fmt_dip(p["dip"]) for p in ps) or "–"
         wall = "–" if e["wall_time_s_mean"] is None else f"{e['wall_time_s_mean']:.0f}"
         seeds = ",".join(map(str, e["seeds"])) or "none"
         lines.append(f"| {e['label']} (`{method}`) | {seeds} | {steps} | "
                      f"{_fmt(e['final_eval_success'])} | {succ} | "
-                     f"{_fmt(e['final_eval_return'], 1)} | {ret} | {run} | {wall} |")
+                     f"{_fmt(e['final_eval_return'], 1)} | {ret} | {run} | {dips} | {wall} |")
         if e["missing"]:
             notes.append(f"- `{method}`: no run folder for seed(s) "
                          f"{', '.join(map(str, e['missing']))}")
@@ -282,16 +324,19 @@ def write_csv(group: dict[str, Any], path: Path) -> None:
     """One row per finished, unfinished or missing cell."""
     fields = ["task", "quality", "method", "seed", "status", "steps_to_90",
               "final_eval_success", "final_eval_return", "mean_eval_success",
-              "min_eval_success", "env_steps", "wall_time_s"]
+              "min_eval_success", "dip_min", "dip_min_step", "dip_back_step", "env_steps",
+              "wall_time_s"]
     with open(path, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields, restval="")
         writer.writeheader()
         for method, e in group["methods"].items():
             base = {"task": group["task"], "quality": group["quality"], "method": method}
             for seed in e["seeds"]:
+                per_seed = dict(e["per_seed"][seed])
+                dip = per_seed.pop("dip") or {}
+                per_seed.update({f"dip_{k}": v for k, v in dip.items()})
                 writer.writerow({**base, "seed": seed, "status": "finished",
-                                 **{k: ("" if v is None else v)
-                                    for k, v in e["per_seed"][seed].items()}})
+                                 **{k: ("" if v is None else v) for k, v in per_seed.items()}})
             for u in e["unfinished"]:
                 writer.writerow({**base, "seed": u["seed"], "status": "unfinished"})
             for seed in e["missing"]:

@@ -77,6 +77,25 @@ def test_steps_to_success_first_eval_at_90_percent():
     assert report.steps_to_success([{"step": 0.0, "eval_success": 1.0}]) == 0  # BC: at once
 
 
+def test_dip_and_recovery_after_step_zero():
+    def rows(*succ):
+        return [{"step": 4000.0 * i, "eval_success": v} for i, v in enumerate(succ)]
+    # BC actor at 1.0, lost at 4k-8k (first lowest: 8k), back at 12k
+    assert report.dip_and_recovery(rows(1.0, 0.5, 0.0, 0.0, 1.0)) == {
+        "min": 0.0, "min_step": 8000, "back_step": 16000}
+    assert report.dip_and_recovery(rows(1.0, 0.5, 0.0, 0.95)) == {
+        "min": 0.0, "min_step": 8000, "back_step": 12000}
+    # step 0 does not count (it is the BC actor); no evaluation below 0.9 after it
+    assert report.dip_and_recovery(rows(0.0, 0.9, 1.0)) == {
+        "min": 0.9, "min_step": 4000, "back_step": 0}
+    assert report.dip_and_recovery(rows(1.0, 0.2, 0.8)) == {
+        "min": 0.2, "min_step": 4000, "back_step": None}
+    assert report.dip_and_recovery(rows(1.0)) is None  # BC: no RL evaluation
+    assert report._fmt_dip({"min": 0.0, "min_step": 8000, "back_step": 12000}) == "0.0 at 8k → 12k"
+    assert report._fmt_dip({"min": 0.2, "min_step": 4000, "back_step": None}) == (
+        "0.2 at 4k → not regained")
+
+
 def test_report_on_handwritten_runs_lists_missing_and_unfinished(tmp_path):
     for seed, reach in ((0, 2000), (1, None)):
         write_cell(tmp_path, "peg2d", "suboptimal", "shaping_nf", seed,
@@ -99,6 +118,9 @@ def test_report_on_handwritten_runs_lists_missing_and_unfinished(tmp_path):
     # mean (min) eval success over each run's evaluations: (0 + .4 + 1 + 1) / 4 and
     # (0 + .4 + .6 + .8) / 4
     assert "| 0.60 (0.0), 0.45 (0.0) |" in table
+    # the dip after step 0: 0.4 at 1k on both seeds; seed 0 is back at 2k, seed 1 never
+    assert "| 0.4 at 1k → 2k; 0.4 at 1k → not regained |" in table
+    assert "| –; – |" in table  # BC: no RL evaluations, no dip
     assert "`td3` seed 0: unfinished" in table and "`td3`: no run folder for seed(s) 1" in table
     data = json.loads((tmp_path / "peg2d_suboptimal.json").read_text())
     nf = data["methods"]["shaping_nf"]
