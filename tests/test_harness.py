@@ -80,7 +80,7 @@ def test_steps_to_success_first_eval_at_90_percent():
 def test_dip_and_recovery_after_step_zero():
     def rows(*succ):
         return [{"step": 4000.0 * i, "eval_success": v} for i, v in enumerate(succ)]
-    # BC actor at 1.0, lost at 4k-8k (first lowest: 8k), back at 12k
+    # BC actor at 1.0; the lowest, 0.0, first at 8k (again at 12k); back at 16k
     assert report.dip_and_recovery(rows(1.0, 0.5, 0.0, 0.0, 1.0)) == {
         "min": 0.0, "min_step": 8000, "back_step": 16000}
     assert report.dip_and_recovery(rows(1.0, 0.5, 0.0, 0.95)) == {
