@@ -115,9 +115,8 @@ def dip_and_recovery(rows: Iterable[dict[str, float]], threshold: float = SUCCES
     at = next(i for i, r in enumerate(rl) if r["eval_success"] == low)
     if low >= threshold - 1e-9:
         return {"min": low, "min_step": int(rl[at]["step"]), "back_step": 0}
-    back = next((int(r["step"]) for r in rl[at + 1:] if r["eval_success"] >= threshold - 1e-9),
-                None)
-    return {"min": low, "min_step": int(rl[at]["step"]), "back_step": back}
+    return {"min": low, "min_step": int(rl[at]["step"]),
+            "back_step": steps_to_success(rl[at + 1:], threshold)}
 
 
 def _fmt_dip(dip: dict[str, Any] | None) -> str:
