@@ -253,7 +253,7 @@ def test_bf16_compute_dtype_is_opt_in_close_and_differentiable(kind):
     assert ens.__dict__["_fused_cache"][0] is not None  # and it is fused
     (g16,) = torch.autograd.grad(low.sum(), a16)
     assert low.dtype == torch.float32 and low.shape == ref.shape
-    scale = 1 + float(ref.abs().max())
+    scale = 1 + float(ref.detach().abs().max())
     assert not torch.equal(low, ref)  # the matmuls did run in bf16
     torch.testing.assert_close(low, ref, rtol=5e-2, atol=5e-2 * scale)
     cos = torch.nn.functional.cosine_similarity(g16, g32, dim=-1)
