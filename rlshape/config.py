@@ -57,8 +57,9 @@ ALIASES: dict[str, str] = {
 
 #: the value of an optional key where a config lacks it (the values of
 #: ``recipes/config/td3_shaping.yaml``, except ``td3.proposal_until``: a config written
-#: before that key existed never handed over; read through :func:`setting` by the
-#: validation and by the code that builds the run alike)
+#: before that key existed never handed over, and ``potential.flow_hidden``: one written
+#: before it existed had [256, 256] flows, so its checkpoints still load; read through
+#: :func:`setting` by the validation and by the code that builds the run alike)
 DEFAULTS: dict[str, Any] = {
     "potential.auto_scale.rule": "gradient", "potential.auto_scale.gradient": 1.0,
     "potential.auto_scale.target": 0.2,
@@ -68,6 +69,7 @@ DEFAULTS: dict[str, Any] = {
     "experimental.compute_dtype": None, "experimental.distill": False,
     "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
     "experimental.return_bound": "none", "td3.proposal_until": None,
+    "potential.flow_hidden": [256, 256],
 }
 
 
@@ -209,6 +211,7 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "env.optimal_return": optional((_number, "a number")),
     "demos.episodes": count(1), "demos.noise": at_least_zero(),
     "potential.ensemble": count(1),
+    "potential.flow_hidden": (_hidden_ok, "a non-empty list of layer widths >= 1"),
     "potential.scale": (_scale_ok, "a number >= 0 or auto"),
     "potential.auto_scale.target": positive(), "potential.auto_scale.gradient": positive(),
     "potential.fit.grad_penalty": optional(at_least_zero()),

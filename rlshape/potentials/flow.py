@@ -59,7 +59,11 @@ class FlowPotential(PotentialBase):
         offset_margin: the height of Φ's decreasing region, in nats of log p
             (``offset="auto"`` only).
         num_transforms: number of MAF bijectors (Appendix A: 4).
-        hidden_features: hidden sizes of each bijector's MADE (Appendix A: [256, 256]).
+        hidden_features: hidden sizes of each bijector's MADE. Default [64, 64]
+            (Appendix A: [256, 256]): a demo set of a few thousand pairs needs no
+            more, and the frozen flow is evaluated in every shaped update (at s'
+            and, with a backward pass, at the actor's actions), where [256, 256]
+            made a shaped TD3 update with K = 2 members cost 1.5× a stock one.
         grad_penalty: η^NF, weight of the mean squared input-gradient norm of
             log p (eq 3.29–3.30). Larger η gives a smoother, wider potential.
         clip: inputs are clipped at ±clip std after normalisation.
@@ -96,7 +100,7 @@ class FlowPotential(PotentialBase):
         offset: float | str = "auto",
         offset_margin: float = 8.0,
         num_transforms: int = 4,
-        hidden_features: Sequence[int] = (256, 256),
+        hidden_features: Sequence[int] = (64, 64),
         grad_penalty: float = 0.0,
         clip: float = 5.0,
         action_smoothing: float = ACTION_SMOOTHING,

@@ -19,6 +19,7 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
 
     ``cfg`` is the whole recipe config (or its ``potential`` section alone, in which
     the flat key names of earlier versions are accepted): ``potential.{kind, ensemble, scale}``,
+    ``potential.flow_hidden`` (NF only; [256, 256] where the config lacks it, as before it existed),
     ``potential.fit.*`` (each ``null`` means the potential's own default),
     ``potential.auto_scale.*`` and the opt-in ``experimental.{negatives,
     floor_margin, distill, compute_dtype}`` (missing keys: :data:`rlshape.config.DEFAULTS`).
@@ -54,6 +55,8 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
             "potential.fit.action_std_floor", *own)
     extra = {key.rpartition(".")[2]: float(value) for key in keys
              if (value := opt(key)) is not None}
+    if kind in ("nf", "flow"):
+        extra["hidden_features"] = tuple(int(h) for h in opt("potential.flow_hidden"))
     if kind in ("nf", "flow") and "action_smoothing" not in extra and exploration_noise:
         extra["action_smoothing"] = float(exploration_noise)
     auto = section.scale == "auto"
