@@ -8,9 +8,10 @@ twin critics, policy delay 2, soft update after each actor update):
 * TD3: ``torchrl_td3`` (stock ``TD3Loss`` as ``sota-implementations/td3`` writes
   the update: the reference), ``plain_td3`` (hand-written PyTorch), ``rlshape_td3``
   (``FusedTD3Loss``, no potential), ``rlshape_nf1`` / ``rlshape_nf2``
-  (``PotentialShapingLoss`` + ``FlowPotential``, K=1 / K=2 members of 4 MAF
-  transforms [256, 256]), ``rlshape_gan2`` (``GANPotential``, K=2); Φ(s,a) cached
-  at insertion as the recipes do. Ablations: ``ablation_td3_unfused``
+  (``PotentialShapingLoss`` + the default ``FlowPotential``, K=1 / K=2 members of 4
+  MAF transforms [64, 64]), ``rlshape_gan2`` (``GANPotential``, K=2); Φ(s,a) cached
+  at insertion as the recipes do. ``appendix_a_td3_nf2``: K=2 flows of 4 × [256, 256]
+  (Appendix A, the ``*_thesis`` presets, the default before [64, 64]). Ablations: ``ablation_td3_unfused``
   (``fused=False``: TorchRL's code with make_adam) and ``ablation_td3_stock_adam``
   (fused loss, default Adam); opt-in ``optin_td3_nf2_distilled``: the NF K=2
   ensemble distilled into a [256, 256] MLP (``DistilledPotential``, never a default);
@@ -77,10 +78,11 @@ def gemm_rate(seconds: float = 0.5, dtype: torch.dtype = torch.float32) -> float
 def potentials(obs_dim: int, act_dim: int) -> dict:
     demos = fake_batch(512, obs_dim, act_dim, seed=1)
     out = {}
-    for name, kind, k in (("nf1", "nf", 1), ("nf2", "nf", 2), ("gan2", "gan", 2)):
+    for name, kind, k, kw in (("nf1", "nf", 1, {}), ("nf2", "nf", 2, {}), ("gan2", "gan", 2, {}),
+                              ("nf2_appendix_a", "nf", 2, {"hidden_features": (256, 256)})):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            pot = make_potential(kind, obs_dim, act_dim, ensemble=k)
+            pot = make_potential(kind, obs_dim, act_dim, ensemble=k, **kw)
             pot.fit(demos, epochs=2, progress=False)  # weights do not matter for speed
         out[name] = pot
     return out, demos[:128].select("observation")
@@ -112,8 +114,9 @@ def variants(obs_dim: int, act_dim: int, algos: list[str]) -> dict:
         out["plain_td3"] = PlainTD3(obs_dim, act_dim, batch)
         out["rlshape_td3"] = RlshapeTD3(obs_dim, act_dim, batch)
         for k, p in pots.items():
-            out[f"rlshape_td3_{k}"] = RlshapeTD3(obs_dim, act_dim, cached[k], potential=p,
-                                                 demo_states=demo_states)
+            name = "appendix_a_td3_nf2" if k == "nf2_appendix_a" else f"rlshape_td3_{k}"
+            out[name] = RlshapeTD3(obs_dim, act_dim, cached[k], potential=p,
+                                   demo_states=demo_states)
         for k in ("nf2", "gan2"):  # opt-in: the frozen potential's matmuls in bf16
             low = bf16(pots[k])
             out[f"optin_td3_{k}_bf16"] = RlshapeTD3(
@@ -133,6 +136,8 @@ def variants(obs_dim: int, act_dim: int, algos: list[str]) -> dict:
         out["plain_sac"] = PlainSAC(obs_dim, act_dim, batch)
         out["rlshape_sac"] = RlshapeSAC(obs_dim, act_dim, batch)
         for k, p in pots.items():
+            if k == "nf2_appendix_a":
+                continue
             out[f"rlshape_sac_{k}"] = RlshapeSAC(obs_dim, act_dim, cached[k], potential=p,
                                                  demo_states=demo_states)
         low = bf16(pots["nf2"])
@@ -234,7 +239,7 @@ def markdown(result: dict) -> str:
             lines.append("\nShaped TD3 vs *unshaped* stock TorchRL TD3: " + ", ".join(
                 f"{k} {row['updates_per_s'] / td3['updates_per_s']:.2f}×"
                 for k, row in size["variants"].items()
-                if k.startswith("rlshape_td3_") or k.startswith("optin_td3_")))
+                if k.startswith(("rlshape_td3_", "optin_td3_", "appendix_a_td3_"))))
     return "\n".join(lines) + "\n"
 
 

@@ -1,7 +1,9 @@
 """A fitted potential distilled into a small MLP — an explicit speed option.
 
-An NF ensemble (K=2 × 4 MAF transforms [256, 256]) costs about as much per update
-as the whole TD3 update it shapes (``benchmarks/results/update_throughput``).
+An NF ensemble of Appendix A's size (K=2 × 4 MAF transforms [256, 256]) costs about
+as much per update as the whole TD3 update it shapes
+(``benchmarks/results/update_throughput``); the default flows ([64, 64]) cost about
+as much as a [256, 256] student, so distilling them saves little.
 :class:`DistilledPotential` regresses a small ReLU MLP ``Φ_d`` on the teacher's
 *scaled* output ``Φ(s, a)`` where RL queries it — demo pairs, demo states with the
 exploration noise on the action (and a little on the state), and demo states with
