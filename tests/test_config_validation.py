@@ -152,3 +152,25 @@ def test_regroup_config_moves_the_old_flat_keys():
                    "td3": {"gamma": 0.9}, "method": {"bc_lambda": 0.1},
                    "experimental": {"negatives": 0.5, "return_bound": "demos"}}
     assert OmegaConf.to_container(regroup_config(new)) == new  # the grouped layout is kept
+
+
+def test_flow_width_default_and_what_an_older_config_reads():
+    """The shipped configs build [64, 64] flows; the Appendix A preset and a config
+    recorded before ``potential.flow_hidden`` existed (whose checkpoints hold
+    [256, 256] flows) read [256, 256]; a bad width is refused."""
+    from hydra import compose, initialize_config_dir
+
+    from rlshape.config import regroup_config, setting
+
+    config_dir = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                              "recipes", "config")
+    with initialize_config_dir(config_dir=config_dir, version_base="1.3"):
+        assert list(compose("td3_shaping").potential.flow_hidden) == [64, 64]
+        assert list(compose("sac_shaping").potential.flow_hidden) == [64, 64]
+        thesis = compose("td3_shaping", overrides=["method=shaping_nf_thesis"])
+        assert list(thesis.potential.flow_hidden) == [256, 256]
+    old = regroup_config({"potential": {"kind": "nf"}}, defaults_for=["potential.flow_hidden"])
+    assert list(old.potential.flow_hidden) == [256, 256]
+    assert list(setting(_cfg(potential={"flow_hidden": [32]}), "potential.flow_hidden")) == [32]
+    with pytest.raises(ValueError, match="potential.flow_hidden"):
+        validate_config(_cfg(potential={"flow_hidden": [0, 64]}), num_demo_pairs=200)

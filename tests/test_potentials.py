@@ -467,3 +467,21 @@ def test_recipe_scale_auto_uses_the_gradient_rule_by_default(demos):
             drop = action_noise_drop(phi, demos, sigma, seed=0)
             assert phi.scale == pytest.approx(0.2 / ((1 - gamma) * drop))
     assert ks[None] != pytest.approx(ks["drop"])
+
+
+def test_recipe_flow_width_reaches_the_members(demos):
+    """``potential.flow_hidden`` sets every flow member's MADE hidden sizes (eq 3.25–3.27)."""
+    from omegaconf import OmegaConf
+
+    from rlshape.runs import fit_potential_from_config
+
+    cfg = OmegaConf.create({"potential": dict(kind="nf", ensemble=2, scale=1.0,
+                                              flow_hidden=[8, 12], fit={"epochs": 1})})
+    phi = fit_potential_from_config(cfg, demos, 2, 2, seed=0, progress=False,
+                                    device=torch.device("cpu"))
+    for m in phi.members:
+        linears = [layer for layer in m.flow.transform.transforms[0].hyper
+                   if isinstance(layer, torch.nn.Linear)]
+        assert [layer.out_features for layer in linears[:-1]] == [8, 12]
+    assert [layer.out_features for layer in FlowPotential(2, 2).flow.transform.transforms[0].hyper
+            if isinstance(layer, torch.nn.Linear)][:-1] == [64, 64]
