@@ -63,7 +63,8 @@ class FlowPotential(PotentialBase):
             (Appendix A: [256, 256]): a demo set of a few thousand pairs needs no
             more, and the frozen flow is evaluated in every shaped update (at s'
             and, with a backward pass, at the actor's actions), where [256, 256]
-            made a shaped TD3 update with K = 2 members cost 1.5× a stock one.
+            made a shaped TD3 update with K = 2 members cost 1.4–1.8× a stock
+            TorchRL one (measured on two CPUs; [64, 64]: 0.93×).
         grad_penalty: η^NF, weight of the mean squared input-gradient norm of
             log p (eq 3.29–3.30). Larger η gives a smoother, wider potential.
         clip: inputs are clipped at ±clip std after normalisation.
