@@ -130,7 +130,7 @@ hydra:
     - env=peg3d
     - method=shaping_nf_ref
     - demos.quality=suboptimal
-    - seed=2
+    - seed=3
     - skip_done=true
     - progress=false
     - checkpoint.every=20000
@@ -138,7 +138,7 @@ hydra:
   job:
     name: td3_shaping
     chdir: false
-    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=peg3d,method=shaping_nf_ref,progress=false,resume=true,seed=2,skip_done=true
+    override_dirname: checkpoint.every=20000,demos.quality=suboptimal,env=peg3d,method=shaping_nf_ref,progress=false,resume=true,seed=3,skip_done=true
     id: ???
     num: ???
     config_name: td3_shaping
@@ -192,7 +192,7 @@ env:
   eval_episodes: 10
   demo_episodes: 50
 method_name: shaping_nf_ref
-seed: 2
+seed: 3
 device: auto
 threads: auto
 progress: false
