@@ -186,6 +186,10 @@ def _hidden_ok(v: Any) -> bool:
             and all(_integer(h) and h >= 1 for h in v))
 
 
+#: the rule of every list of hidden-layer widths (networks, flows)
+_HIDDEN = (_hidden_ok, "a non-empty list of layer widths >= 1")
+
+
 _ALGO = {  # keys of the td3 / sac sections (each checked where the section has it)
     "gamma": interval(0, 1, open_low=True, open_high=True),
     "tau": interval(0, 1, open_low=True),
@@ -196,7 +200,7 @@ _ALGO = {  # keys of the td3 / sac sections (each checked where the section has 
     "alpha_init": positive(), "policy_noise": at_least_zero(), "noise_clip": at_least_zero(),
     "exploration_noise": at_least_zero(), "random_action_prob": interval(0, 1),
     "fixed_alpha": flag(), "obs_norm": flag(), "nstep_clear": flag(),
-    "hidden": (_hidden_ok, "a non-empty list of layer widths >= 1"),
+    "hidden": _HIDDEN,
 }
 #: one rule per config key: (check, what is allowed)
 RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
@@ -211,7 +215,7 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "env.optimal_return": optional((_number, "a number")),
     "demos.episodes": count(1), "demos.noise": at_least_zero(),
     "potential.ensemble": count(1),
-    "potential.flow_hidden": (_hidden_ok, "a non-empty list of layer widths >= 1"),
+    "potential.flow_hidden": _HIDDEN,
     "potential.scale": (_scale_ok, "a number >= 0 or auto"),
     "potential.auto_scale.target": positive(), "potential.auto_scale.gradient": positive(),
     "potential.fit.grad_penalty": optional(at_least_zero()),

@@ -479,9 +479,11 @@ def test_recipe_flow_width_reaches_the_members(demos):
                                               flow_hidden=[8, 12], fit={"epochs": 1})})
     phi = fit_potential_from_config(cfg, demos, 2, 2, seed=0, progress=False,
                                     device=torch.device("cpu"))
-    for m in phi.members:
-        linears = [layer for layer in m.flow.transform.transforms[0].hyper
+
+    def widths(member: FlowPotential) -> list[int]:
+        linears = [layer for layer in member.flow.transform.transforms[0].hyper
                    if isinstance(layer, torch.nn.Linear)]
-        assert [layer.out_features for layer in linears[:-1]] == [8, 12]
-    assert [layer.out_features for layer in FlowPotential(2, 2).flow.transform.transforms[0].hyper
-            if isinstance(layer, torch.nn.Linear)][:-1] == [64, 64]
+        return [layer.out_features for layer in linears[:-1]]
+
+    assert [widths(m) for m in phi.members] == [[8, 12], [8, 12]]
+    assert widths(FlowPotential(2, 2)) == [64, 64]

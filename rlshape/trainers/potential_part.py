@@ -57,8 +57,8 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
              if (value := opt(key)) is not None}
     if kind in ("nf", "flow"):
         extra["hidden_features"] = tuple(int(h) for h in opt("potential.flow_hidden"))
-    if kind in ("nf", "flow") and "action_smoothing" not in extra and exploration_noise:
-        extra["action_smoothing"] = float(exploration_noise)
+        if "action_smoothing" not in extra and exploration_noise:
+            extra["action_smoothing"] = float(exploration_noise)
     auto = section.scale == "auto"
     if auto and (exploration_noise is None or gamma is None):
         raise ValueError("potential.scale=auto needs the exploration noise and gamma")
