@@ -219,10 +219,10 @@ def test_default_recipe_keeps_and_improves_pickandplace(tmp_path):
     same config (``benchmarks/results/robot_matrix``, ``shaping_nf_ref`` seed 0):
     success 1.0 0.7 0.1 1.0 0.9 1.0 0.8 0.8 1.0 1.0 1.0 at 0–40k, return −25.4 (BC) →
     −13.7 at 40k; this test's command with the [64, 64] default flow: 0.9 0.8 0.1 0.5
-    0.8 1.0 1.0 1.0 1.0 1.0 1.0, −26.4 (BC) → −9.9 at 40k (366 s, beside short profiling jobs on the two
-    cores; with the older [256, 256] flow it was 1.0 0.7 0.0 0.9 1.0 1.0 1.0 1.0 1.0 1.0
-    1.0, −11.4). Under the thesis's TD3 (``td3.proposal=none``) the same task is at 0.0–0.1
-    from 4k on."""
+    0.8 1.0 1.0 1.0 1.0 1.0 1.0, −26.4 (BC) → −9.9 at 40k (366 s, beside short
+    profiling jobs on the two cores; with the older [256, 256] flow it was 1.0 0.7 0.0
+    0.9 1.0 1.0 1.0 1.0 1.0 1.0 1.0, −11.4). Under the thesis's TD3
+    (``td3.proposal=none``) the same task is at 0.0–0.1 from 4k on."""
     pytest.importorskip("mujoco")
     summary = run_recipe("td3_shaping.py", tmp_path, "env=fetch-pick-place",
                          "demos.quality=suboptimal", "seed=0", "env.total_frames=40000",
