@@ -48,6 +48,9 @@ ROOT = Path(__file__).resolve().parents[1]
 class ExclusiveTimers:
     """Wall time per name, a nested timed call's time taken out of its caller's."""
 
+    #: names whose nested timed calls are counted as their own time
+    ABSORB = ("evaluation", "bc pretraining")
+
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
@@ -55,8 +58,10 @@ class ExclusiveTimers:
 
     def wrap(self, name: str, fn):
         def timed(*args, **kwargs):
-            inside_eval = any(frame[0] == "evaluation" for frame in self._stack)
-            label = "evaluation" if inside_eval else name
+            # evaluation and BC pre-training keep what runs inside them (their policy
+            # calls, env steps): BC's is left out of the slice, as a whole
+            outer = next((frame[0] for frame in self._stack if frame[0] in self.ABSORB), None)
+            label = outer or name
             start = time.perf_counter()
             self._stack.append([label, 0.0])
             try:

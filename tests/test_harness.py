@@ -278,3 +278,19 @@ def test_threads_compare_runs_each_count_alone_and_busy(monkeypatch, tmp_path):
     assert (tmp_path / "threads_compare.png").exists()
     with pytest.raises(SystemExit):
         threads.main(["--threads", "0", "--out", str(tmp_path)])
+
+
+def test_run_profile_timers_are_exclusive_and_absorb_bc_and_evaluation(monkeypatch):
+    """A nested timed call's time leaves its caller's, except inside BC pre-training
+    or evaluation, which keep all of theirs (BC's actor calls are not acting)."""
+    run_profile = load("run_profile")
+    clock = iter(range(100))  # every perf_counter() reading advances one second
+    monkeypatch.setattr(run_profile.time, "perf_counter", lambda: float(next(clock)))
+    timers = run_profile.ExclusiveTimers()
+    policy = timers.wrap("policy", lambda: None)
+    bc = timers.wrap("bc pretraining", lambda: [policy() for _ in range(3)])
+    update = timers.wrap("updates", policy)
+    bc()      # reads 0 .. 7: 7 s, all BC's
+    update()  # reads 8 .. 11: 3 s, of which the policy call inside took 1
+    assert dict(timers.seconds) == {"bc pretraining": 7.0, "updates": 2.0, "policy": 1.0}
+    assert timers.calls["policy"] == 4 and timers.calls["bc pretraining"] == 1
