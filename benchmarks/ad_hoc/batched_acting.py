@@ -8,7 +8,9 @@ PickAndPlace run (the recipe's config and builder, a short BC pre-training, sinc
 only time is measured), then times, per env step:
 
 * collection: TorchRL's ``Collector`` with the run's exploration policy on
-  the run's env (B = 1) and on ``SerialEnv(B, make_env)`` for B = 2, 4;
+  the run's env (B = 1), on ``SerialEnv(B, make_env)`` for B = 2, 4, and on TorchRL's
+  ``GymWrapper`` around one gymnasium ``SyncVectorEnv`` of B Fetch envs (same-step
+  auto-reset, the 40-step horizon as gymnasium's time limit) for B = 1, 2, 4, 8;
 * evaluation: :func:`rlshape.evaluation.evaluate` for 10 episodes on one env and on
   ``SerialEnv(10)`` (one batched rollout).
 
@@ -46,6 +48,24 @@ def collect_seconds_per_step(env, policy, steps: int) -> float:
     return seconds / steps
 
 
+def gym_vector_env(num_envs: int):
+    """TorchRL's ``GymWrapper`` around a gymnasium ``SyncVectorEnv`` of ``num_envs``
+    fixed-goal PickAndPlace envs: one TorchRL step for all of them."""
+    import gymnasium as gym
+    from torchrl.envs.libs.gym import GymWrapper
+
+    from rlshape.envs.fetch import ENV_ID, GOAL, HORIZON, FixedGoalWrapper
+    from rlshape.envs.gym_utils import SelectObservation
+
+    def one():
+        env = gym.make(ENV_ID, disable_env_checker=True, max_episode_steps=HORIZON)
+        return SelectObservation(FixedGoalWrapper(env, GOAL), key="observation")
+
+    vector = gym.vector.SyncVectorEnv([one] * num_envs,
+                                      autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    return GymWrapper(vector)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=4000, help="collected env steps per B")
@@ -69,6 +89,13 @@ def main() -> None:
         env.set_seed(0)
         per_step = collect_seconds_per_step(env, explore, args.steps)
         rows.append({"part": "collection", "envs": b, "ms_per_env_step": round(per_step * 1e3, 3)})
+        print(rows[-1], flush=True)
+    for b in (1, 2, 4, 8):
+        env = gym_vector_env(b)
+        env.set_seed(0)
+        per_step = collect_seconds_per_step(env, explore, args.steps)
+        rows.append({"part": "collection, gym vector env", "envs": b,
+                     "ms_per_env_step": round(per_step * 1e3, 3)})
         print(rows[-1], flush=True)
     for b in (1, 10):
         env = make() if b == 1 else SerialEnv(b, make)
