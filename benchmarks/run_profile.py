@@ -90,11 +90,14 @@ def compose(env: str, steps: int, extra: list[str]):
 
 def raw_env_seconds(env: Any, steps: int) -> tuple[float, str]:
     """Seconds for ``steps`` random-action steps of the gymnasium env under the
-    TorchRL wrapper (resets included), or of the TorchRL env where there is none."""
+    TorchRL wrapper (resets included), or of the TorchRL env where there is none.
+    Under a vector env (``env.num_envs > 1``) it is one of its copies, stepped alone:
+    the floor is the physics of every step, not what batching saves."""
     base = env
     while hasattr(base, "base_env"):
         base = base.base_env
     raw = getattr(base, "_env", None)
+    raw = getattr(raw, "envs", [raw])[0]  # gymnasium's SyncVectorEnv holds its copies
     if raw is None or not hasattr(raw, "step"):
         td = env.reset()
         start = time.perf_counter()

@@ -69,7 +69,7 @@ DEFAULTS: dict[str, Any] = {
     "experimental.compute_dtype": None, "experimental.distill": False,
     "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
     "experimental.return_bound": "none", "td3.proposal_until": None,
-    "potential.flow_hidden": [256, 256],
+    "potential.flow_hidden": [256, 256], "env.num_envs": 1,
 }
 
 
@@ -211,7 +211,7 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "env.total_frames": count(1), "env.frames_per_batch": count(1),
     "env.updates_per_batch": count(1), "env.eval_every": count(1),
     "env.eval_episodes": count(1), "env.horizon": count(1), "env.init_random_frames": count(0),
-    "env.demo_episodes": count(1), "env.gamma": interval(0, 1, open_low=True, open_high=True),
+    "env.demo_episodes": count(1), "env.num_envs": count(1), "env.gamma": interval(0, 1, open_low=True, open_high=True),
     "env.optimal_return": optional((_number, "a number")),
     "demos.episodes": count(1), "demos.noise": at_least_zero(),
     "potential.ensemble": count(1),
@@ -298,6 +298,12 @@ def range_problems(cfg: Any) -> list[str]:
     if _integer(total) and _integer(batch) and 1 <= total < batch:
         problems.append(f"env.total_frames={total} must be at least one collected batch "
                         f"(env.frames_per_batch={batch})")
+    envs = _lookup(cfg, "env.num_envs")[1]
+    for key in ("env.frames_per_batch", "env.eval_episodes"):
+        value = _lookup(cfg, key)[1]
+        if _integer(envs) and envs > 1 and _integer(value) and value % envs:
+            problems.append(f"{key}={value} must be a multiple of env.num_envs={envs} "
+                            "(each collected batch and evaluation steps every env alike)")
     present, backends = _lookup(cfg, "logger.backends")
     if present and backends != "auto":
         names = [backends] if isinstance(backends, str) else list(backends or [])

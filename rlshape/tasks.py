@@ -8,6 +8,8 @@ from typing import Any
 
 import torch
 
+from rlshape.config import setting
+
 
 @dataclass
 class Task:
@@ -77,16 +79,25 @@ def describe_demos(task_name: str, source: dict[str, Any]) -> str:
 
 def make_task(cfg: Any, device: torch.device) -> Task:
     """Build the envs of ``cfg.env`` (seeded from ``cfg.seed``; the evaluation env
-    with a different seed) and the demos of ``cfg.demos`` (:func:`load_task_demos`)."""
+    with a different seed) and the demos of ``cfg.demos`` (:func:`load_task_demos`).
+
+    With ``env.num_envs > 1`` both envs step that many copies of the task at once
+    (batch size ``[num_envs]``): the collector gathers ``frames_per_batch`` steps
+    across them, and an evaluation plays ``num_envs`` episodes per rollout.
+    """
     from rlshape.envs import make_env
 
+    kwargs = dict(cfg.env.kwargs)
+    if (num_envs := setting(cfg, "env.num_envs")) != 1:
+        kwargs["num_envs"] = num_envs
     try:
-        env = make_env(cfg.env.name, **cfg.env.kwargs)
+        env = make_env(cfg.env.name, **kwargs)
     except TypeError as err:  # an argument the task does not take
-        raise ValueError(f"env.kwargs={dict(cfg.env.kwargs)} refused by {cfg.env.name}: "
-                         f"{err}") from err
+        shown = f"env.kwargs={dict(cfg.env.kwargs)}" + (
+            f", env.num_envs={num_envs}" if num_envs != 1 else "")
+        raise ValueError(f"{shown} refused by {cfg.env.name}: {err}") from err
     env.set_seed(cfg.seed)
-    eval_env = make_env(cfg.env.name, **cfg.env.kwargs)
+    eval_env = make_env(cfg.env.name, **kwargs)
     eval_env.set_seed(cfg.seed + 10_000)
     action_spec = env.action_spec_unbatched.to(device)
     demos, source = load_task_demos(cfg, env)

@@ -62,6 +62,11 @@ def test_consistent_config_passes(algo):
     ("td3", {"td3": {"obs_norm": "demos"}}, "td3.obs_norm='demos' must be true or false"),
     ("sac", {"experimental": {"critic_layer_norm": 1}},
      "experimental.critic_layer_norm=1 must be true or false"),
+    ("td3", {"env": {"num_envs": 0}}, "env.num_envs=0 must be an integer >= 1"),
+    ("td3", {"env": {"num_envs": 8, "frames_per_batch": 400, "eval_episodes": 10}},
+     "env.eval_episodes=10 must be a multiple of env.num_envs=8"),
+    ("sac", {"env": {"num_envs": 3, "frames_per_batch": 400}},
+     "env.frames_per_batch=400 must be a multiple of env.num_envs=3"),
 ])
 def test_inconsistent_config_is_refused(algo, override, message):
     with pytest.raises(ValueError, match=re.escape(message)):

@@ -250,6 +250,64 @@ def test_success_info_reader_accepts_python_floats():
     assert "is_success" in reader.info_spec.keys()
 
 
+def test_success_info_reader_reads_one_flag_per_vector_env_copy():
+    from tensordict import TensorDict
+
+    from rlshape.envs.gym_utils import SuccessInfoReader
+
+    reader = SuccessInfoReader("is_success", batch_size=(3,))
+    td = reader({"is_success": np.array([1.0, 0.0, 1.0]), "_is_success": np.ones(3, bool)},
+                TensorDict({}, [3]))
+    assert td["is_success"].tolist() == [[True], [False], [True]]
+    assert reader({}, TensorDict({}, [3]))["is_success"].shape == (3, 1)  # a reset's info
+    assert reader.info_spec["is_success"].shape == (3, 1)
+
+
+@pytest.mark.parametrize("name", ["fetch-pick-place", "peg3d"])
+def test_num_envs_copy_i_is_the_single_env_seeded_seed_plus_i(name):
+    """``num_envs=3`` seeded 5 steps three envs that, under the same (expert) actions,
+    give exactly the single env seeded 5, 6, 7: observations, success and reward,
+    over two episodes (TorchRL's StepCounter ends them and resets the copies)."""
+    _need("mujoco")
+    from rlshape.envs.fetch import expert_action as fetch_expert
+
+    def policy(td):
+        obs = td["observation"].numpy().astype(np.float64)
+        if name == "fetch-pick-place":
+            act = np.stack([fetch_expert(o) for o in obs.reshape(-1, obs.shape[-1])])
+        else:
+            act = np.tile(np.array([0.3, -0.2, 0.1, 0.0]), (obs.reshape(-1, obs.shape[-1]).shape[0], 1))
+        return td.set("action", torch.as_tensor(act.reshape(*obs.shape[:-1], 4), dtype=torch.float32))
+
+    env = make_env(name, num_envs=3)
+    assert env.batch_size == (3,)
+    env.set_seed(5)
+    batched = env.rollout(80, policy, break_when_any_done=False)
+    assert batched.shape == (3, 80)
+    assert batched["step_count"][:, 40].eq(0).all()  # the copies were reset after 40 steps
+    for i in range(3):
+        single = make_env(name)
+        single.set_seed(5 + i)
+        first = single.rollout(40, policy, break_when_any_done=False)
+        second = single.rollout(40, policy, break_when_any_done=False)
+        for t, one in ((slice(0, 40), first), (slice(40, 80), second)):
+            for key in [("next", "observation"), ("next", "is_success"), ("next", "reward")]:
+                torch.testing.assert_close(batched[key][i, t], one[key], rtol=0, atol=0)
+    if name == "fetch-pick-place":
+        assert batched["next", "is_success"].any()  # the expert succeeds: success is read
+
+
+def test_num_envs_is_refused_by_a_task_without_it():
+    from omegaconf import OmegaConf
+
+    from rlshape.tasks import make_task
+
+    _need("metaworld")
+    cfg = OmegaConf.create({"seed": 0, "env": {"name": "mw-hammer", "kwargs": {}, "num_envs": 2}})
+    with pytest.raises(ValueError, match=r"env.num_envs=2 refused by mw-hammer"):
+        make_task(cfg, torch.device("cpu"))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name,obs_dim,horizon,module", TASKS, ids=IDS)
 def test_parallel_env(name, obs_dim, horizon, module):

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from rlshape.envs._rollout import collect_demos
-from rlshape.envs.gym_utils import SelectObservation, noisy_expert_policy, wrap_gym
+from rlshape.envs.gym_utils import SelectObservation, noisy_expert_policy, vector_env, wrap_gym
 
 gym.register_envs(gymnasium_robotics)
 
@@ -59,13 +59,21 @@ def make(
     append_goal: bool = False,
     seed: int | None = None,
     device: torch.device | str = "cpu",
+    num_envs: int = 1,
 ):
-    """FetchPickAndPlace with a fixed on-table goal as a sparse TorchRL env."""
-    gym_env = gym.make(ENV_ID, disable_env_checker=True)
-    gym_env = FixedGoalWrapper(gym_env, goal)
+    """FetchPickAndPlace with a fixed on-table goal as a sparse TorchRL env.
+
+    ``num_envs > 1``: that many copies stepped together, batch size ``[num_envs]``
+    (:func:`~rlshape.envs.gym_utils.vector_env`); ``set_seed(s)`` seeds copy ``i``
+    with ``s + i``.
+    """
     keys = ("observation", "desired_goal") if append_goal else "observation"
-    gym_env = SelectObservation(gym_env, key=keys)
-    return wrap_gym(gym_env, horizon=horizon, success_info_key="is_success",
+
+    def one() -> gym.Env:
+        gym_env = FixedGoalWrapper(gym.make(ENV_ID, disable_env_checker=True), goal)
+        return SelectObservation(gym_env, key=keys)
+
+    return wrap_gym(vector_env(one, num_envs), horizon=horizon, success_info_key="is_success",
                     device=device, seed=seed)
 
 

@@ -9,6 +9,13 @@ Every robotics task is built the same way::
 
 so ``("next", "reward")`` is in {-1, 0} (float32, ``[*B, 1]``) and
 ``("next", "is_success")`` is a bool ``[*B, 1]`` observation entry.
+
+Several envs per TorchRL step (``num_envs > 1`` in the task factories): the gym
+env is a gymnasium ``SyncVectorEnv`` of ``num_envs`` copies (:func:`vector_env`)
+with auto-reset *disabled*, so TorchRL's ``StepCounter`` ends the episodes and the
+collector resets them (``GymWrapper`` passes its ``reset_mask``), exactly as for
+one env: the last step of an episode keeps its own observation and info, with no
+``final_obs``/``final_info`` swap. The env's batch size is ``[num_envs]``.
 """
 from __future__ import annotations
 
@@ -35,19 +42,29 @@ class SuccessInfoReader(BaseInfoDictReader):
     so the stock reader raises ``AttributeError``. This reader accepts Python
     floats/bools, numpy scalars and 0-d/1-element arrays, and writes ``False``
     when the key is missing (e.g. the empty info dict returned by ``reset``).
+
+    A vector env's info holds one value per env (an array of ``num_envs``); pass
+    ``batch_size=(num_envs,)`` and the entry is ``[num_envs, 1]``.
     """
 
-    def __init__(self, info_key: str = "success", out_key: str = SUCCESS_KEY) -> None:
+    def __init__(self, info_key: str = "success", out_key: str = SUCCESS_KEY,
+                 batch_size: Sequence[int] = ()) -> None:
         self.info_key = info_key
         self.out_key = out_key
+        self.batch_size = torch.Size(batch_size)
         self._info_spec = Composite(
-            {out_key: Bounded(False, True, (1,), dtype=torch.bool)}, shape=()
+            {out_key: Bounded(False, True, (*self.batch_size, 1), dtype=torch.bool)},
+            shape=self.batch_size,
         )
 
     def __call__(self, info_dict: dict[str, Any], tensordict: TensorDictBase) -> TensorDictBase:
         val = info_dict.get(self.info_key, 0.0) if isinstance(info_dict, dict) else 0.0
-        success = bool(float(np.asarray(val, dtype=np.float64).reshape(-1)[0]) > 0.5)
-        tensordict.set(self.out_key, torch.tensor([success], dtype=torch.bool))
+        val = np.asarray(val, dtype=np.float64).reshape(-1)
+        n = self.batch_size.numel()
+        if n > 1 and val.size == 1:  # a key missing from a vector env's info
+            val = np.repeat(val, n)
+        success = torch.as_tensor(val[:n] > 0.5).reshape(*self.batch_size, 1)
+        tensordict.set(self.out_key, success)
         return tensordict
 
     @property
@@ -116,6 +133,17 @@ class SelectObservation(gym.ObservationWrapper):
         return observation.astype(np.float32)
 
 
+def vector_env(make_one: Callable[[], gym.Env], num_envs: int) -> gym.Env:
+    """``make_one()`` itself for ``num_envs == 1``, else a gymnasium ``SyncVectorEnv``
+    of ``num_envs`` copies with auto-reset disabled (TorchRL resets the envs)."""
+    if not (isinstance(num_envs, int) and num_envs >= 1):
+        raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+    if num_envs == 1:
+        return make_one()
+    return gym.vector.SyncVectorEnv([make_one] * num_envs,
+                                    autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+
+
 def wrap_gym(
     gym_env: gym.Env,
     *,
@@ -124,9 +152,10 @@ def wrap_gym(
     device: torch.device | str = "cpu",
     seed: int | None = None,
 ) -> TransformedEnv:
-    """Wrap a (float32-observation) gym env into the project's sparse TorchRL task."""
+    """Wrap a (float32-observation) gym env, or a :func:`vector_env` of them, into
+    the project's sparse TorchRL task (batch size ``[]``, or ``[num_envs]``)."""
     env = GymWrapper(gym_env, device=device)
-    env.set_info_dict_reader(SuccessInfoReader(success_info_key))
+    env.set_info_dict_reader(SuccessInfoReader(success_info_key, batch_size=env.batch_size))
     env = TransformedEnv(env, Compose(StepCounter(max_steps=horizon), SparseSuccessReward()))
     if seed is not None:
         env.set_seed(seed)
@@ -184,5 +213,6 @@ __all__ = [
     "SparseSuccessReward",
     "SelectObservation",
     "wrap_gym",
+    "vector_env",
     "add_action_noise",
 ]

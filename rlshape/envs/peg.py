@@ -64,7 +64,7 @@ import numpy as np
 import torch
 from gymnasium_robotics.envs.fetch import MujocoFetchEnv
 
-from rlshape.envs.gym_utils import wrap_gym
+from rlshape.envs.gym_utils import vector_env, wrap_gym
 
 HORIZON = 40
 N_SUBSTEPS = 20
@@ -321,9 +321,13 @@ def make(
     start_noise: float = START_NOISE,
     seed: int | None = None,
     device: torch.device | str = "cpu",
+    num_envs: int = 1,
 ):
-    """PegInsertion (``planar=False``) or PegInsertion-2D (``planar=True``) as a TorchRL env."""
-    gym_env = PegInsertionGymEnv(planar=planar, start_noise=start_noise)
+    """PegInsertion (``planar=False``) or PegInsertion-2D (``planar=True``) as a TorchRL
+    env; ``num_envs > 1``: that many copies stepped together, batch size
+    ``[num_envs]`` (:func:`~rlshape.envs.gym_utils.vector_env`)."""
+    gym_env = vector_env(lambda: PegInsertionGymEnv(planar=planar, start_noise=start_noise),
+                         num_envs)
     return wrap_gym(gym_env, horizon=horizon, success_info_key="is_success",
                     device=device, seed=seed)
 

@@ -136,13 +136,20 @@ def make(
     horizon: int = HORIZON,
     start_noise: float = START_NOISE,
     device: torch.device | str = "cpu",
+    num_envs: int = 1,
     **kwargs,
 ) -> TransformedEnv:
     """Reach-2D with the thesis's 20-step horizon (a ``StepCounter`` truncation).
 
     Every reset starts uniformly ±``start_noise`` (default 0.02) from (−0.8, −0.8),
     so demo episodes differ; up to ±0.035 the optimal return stays −7 (7 full-speed
-    steps leave the mass ≥ 0.11 from the goal, the 8th lands within 0.03)."""
+    steps leave the mass ≥ 0.11 from the goal, the 8th lands within 0.03).
+    ``num_envs > 1`` is ``batch_size=[num_envs]`` (the other tasks' name for it)."""
+    if num_envs != 1:
+        if tuple(batch_size):
+            raise ValueError(f"give batch_size={tuple(batch_size)} or num_envs={num_envs}, "
+                             "not both")
+        batch_size = (num_envs,)
     return TransformedEnv(
         Reach2DEnv(batch_size, device=device, start_noise=start_noise, **kwargs),
         StepCounter(max_steps=horizon),

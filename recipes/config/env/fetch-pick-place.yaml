@@ -2,6 +2,7 @@
 # (thesis Table 5.1 short-horizon task; Appendix A).
 name: fetch-pick-place
 kwargs: {}               # passed to rlshape.envs.make_env
+num_envs: 10             # copies of the env stepped together (one policy call for all; 1 = one env)
 horizon: 40
 gamma: 0.95
 optimal_return: null     # unknown; the scripted optimal expert scores about -12

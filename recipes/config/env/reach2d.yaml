@@ -1,6 +1,7 @@
 # Reach-2D (thesis §5.4; Appendix A "toy tasks").
 name: reach2d
 kwargs: {}               # passed to rlshape.envs.make_env
+num_envs: 1              # copies of the env stepped together (one policy call for all; 1 = one env)
 horizon: 20
 gamma: 0.95
 optimal_return: -7.0     # known optimum: summary.json reports the first step it is reached
