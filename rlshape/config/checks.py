@@ -15,124 +15,17 @@ reported in one ``ValueError`` that names the key, its value and what is allowed
   critic batches, ``proposal=bc`` and ``bc.only`` need BC epochs).
 
 The env and method *config groups* are checked by Hydra itself, which lists the
-available options.
-
-**Layout by concern.** ``potential.fit.*`` are the potential's fitting options,
-``potential.auto_scale.*`` how ``potential.scale=auto`` picks k, ``method.*`` the
-baselines' options (TD3+BC(λ) and its Q-filter, set by the method presets) and
-``experimental.*`` the measured options that are off by default and not in the
-thesis. The flat names of earlier versions (``potential.epochs``,
-``td3.bc_lambda``, ...) keep working on the command line: the recipes pass their
-arguments through :func:`rename_overrides`, which maps each :data:`ALIASES` key to
-its new place.
+available options. The key layout, the old names and the defaults live in
+:mod:`rlshape.config.keys`.
 """
 from __future__ import annotations
 
 import math
-import re
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable
 
 import torch
 
-POTENTIAL_KINDS: tuple[str, ...] = ("nf", "flow", "gan", "none")
-
-#: the keys of ``potential.fit`` (each ``null``: the potential's own default)
-FIT_KEYS: tuple[str, ...] = ("epochs", "grad_penalty", "val_fraction", "action_smoothing",
-                             "observation_smoothing", "action_std_floor", "offset_margin")
-
-#: the flat key names of earlier versions → their place in the grouped config; the
-#: recipes accept the old names on the command line (:func:`rename_overrides`)
-ALIASES: dict[str, str] = {
-    **{f"potential.{k}": f"potential.fit.{k}" for k in FIT_KEYS},
-    **{f"potential.auto_scale_{k}": f"potential.auto_scale.{k}"
-       for k in ("rule", "gradient", "target")},
-    **{f"potential.{k}": f"experimental.{k}"
-       for k in ("negatives", "floor_margin", "compute_dtype", "distill")},
-    "td3.bc_lambda": "method.bc_lambda", "td3.q_filter": "method.q_filter",
-    "td3.critic_warmup": "experimental.critic_warmup",
-    "td3.return_bound": "experimental.return_bound",
-    "td3.critic_layer_norm": "experimental.critic_layer_norm",
-    "sac.critic_layer_norm": "experimental.critic_layer_norm",
-}
-
-#: the value of an optional key where a config lacks it (the values of
-#: ``recipes/config/td3_shaping.yaml``, except ``td3.proposal_until``: a config written
-#: before that key existed never handed over, and ``potential.flow_hidden``: one written
-#: before it existed had [256, 256] flows, so its checkpoints still load; read through
-#: :func:`setting` by the validation and by the code that builds the run alike)
-DEFAULTS: dict[str, Any] = {
-    "potential.auto_scale.rule": "gradient", "potential.auto_scale.gradient": 1.0,
-    "potential.auto_scale.target": 0.2,
-    **{f"potential.fit.{k}": None for k in FIT_KEYS},
-    "method.bc_lambda": None, "method.q_filter": False,
-    "experimental.negatives": None, "experimental.floor_margin": None,
-    "experimental.compute_dtype": None, "experimental.distill": False,
-    "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
-    "experimental.return_bound": "none", "td3.proposal_until": None,
-    "potential.flow_hidden": [256, 256], "env.num_envs": 1,
-}
-
-
-def setting(cfg: Any, key: str) -> Any:
-    """``cfg``'s value at the dotted ``key``, or :data:`DEFAULTS`' where it has none
-    (e.g. ``method.bc_lambda`` in the SAC recipe, which has no baselines)."""
-    present, value = _lookup(cfg, key)
-    if present:
-        return value
-    if key not in DEFAULTS:
-        raise KeyError(f"the config has no {key!r} and there is no default for it")
-    return DEFAULTS[key]
-
-
-_OVERRIDE = re.compile(r"^(\+{0,2}|~)([A-Za-z_][\w.]*)(=.*)?$", re.S)
-
-
-def _put(tree: dict, key: str, value: Any) -> None:
-    """Set the dotted ``key`` of the nested dict ``tree`` to ``value`` unless it is
-    set already (missing groups are created)."""
-    *parents, leaf = key.split(".")
-    for part in parents:
-        tree = tree.setdefault(part, {})
-    tree.setdefault(leaf, value)
-
-
-def regroup_config(cfg: Any, defaults_for: Iterable[str] = ()) -> Any:
-    """A copy of ``cfg`` (a dict or OmegaConf config) with every key at an old flat
-    place (:data:`ALIASES`, e.g. ``potential.epochs``, ``td3.bc_lambda``) moved to its
-    new one; a config already in the grouped layout comes back unchanged. Reads
-    configs written by earlier versions, e.g. a run's ``summary.json``. Each key of
-    ``defaults_for`` that has a :data:`DEFAULTS` entry and is still missing gets
-    that default (what a run of an earlier version, which lacked it, ran with)."""
-    from omegaconf import OmegaConf
-
-    tree = OmegaConf.to_container(cfg, resolve=False) if OmegaConf.is_config(cfg) else \
-        OmegaConf.to_container(OmegaConf.create(dict(cfg)), resolve=False)
-    for old, new in ALIASES.items():
-        head, _, leaf = old.rpartition(".")
-        node = tree.get(head)
-        if isinstance(node, dict) and leaf in node:
-            _put(tree, new, node.pop(leaf))
-    for key in defaults_for:
-        if key in DEFAULTS and not _lookup(tree, key)[0]:
-            _put(tree, key, DEFAULTS[key])
-    return OmegaConf.create(tree)
-
-
-def rename_overrides(overrides: Sequence[str]) -> list[str]:
-    """Command-line overrides with every old key name (:data:`ALIASES`) replaced by
-    its new one, e.g. ``potential.epochs=50`` → ``potential.fit.epochs=50`` and
-    ``+potential.distill=true`` → ``experimental.distill=true`` (the key exists
-    now). Anything else — flags, groups, ``hydra.*`` — is returned unchanged."""
-    out = []
-    for arg in overrides:
-        match = _OVERRIDE.match(arg)
-        if match is None or match.group(2) not in ALIASES:
-            out.append(arg)
-            continue
-        prefix, key, value = match.group(1), ALIASES[match.group(2)], match.group(3) or ""
-        out.append(("~" if prefix == "~" else "") + key + value)
-    return out
-
+from rlshape.config.keys import POTENTIAL_KINDS, lookup, setting
 
 #: TorchRL logger names the recipes accept in ``logger.backends``
 LOGGER_BACKENDS: tuple[str, ...] = ("csv", "tensorboard", "wandb", "mlflow")
@@ -239,16 +132,6 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     **{f"{algo}.{key}": rule for algo in ("td3", "sac") for key, rule in _ALGO.items()},
 }
 
-
-def _lookup(cfg: Any, dotted: str) -> tuple[bool, Any]:
-    node = cfg
-    for part in dotted.split("."):
-        if node is None or not hasattr(node, "keys") or part not in node:
-            return False, None
-        node = node[part]
-    return True, node
-
-
 def _show(value: Any) -> str:
     if isinstance(value, bool):
         return str(value).lower()
@@ -285,33 +168,33 @@ def range_problems(cfg: Any) -> list[str]:
     """One line per key of ``cfg`` outside its range (:data:`RANGES`), and the device."""
     problems = []
     for key, (ok, allowed) in RANGES.items():
-        present, value = _lookup(cfg, key)
+        present, value = lookup(cfg, key)
         if present and not ok(value):
             problems.append(f"{key}={_show(value)} must be {allowed}")
-    present, spec = _lookup(cfg, "device")
+    present, spec = lookup(cfg, "device")
     if present and (problem := device_problem(spec)):
         problems.append(problem)
-    present, start = _lookup(cfg, "potential.decay_start")
-    if present and start is not None and _lookup(cfg, "potential.decay_window")[1] is None:
+    present, start = lookup(cfg, "potential.decay_start")
+    if present and start is not None and lookup(cfg, "potential.decay_window")[1] is None:
         problems.append("potential.decay_start needs potential.decay_window (env steps to 0)")
-    total, batch = _lookup(cfg, "env.total_frames")[1], _lookup(cfg, "env.frames_per_batch")[1]
+    total, batch = lookup(cfg, "env.total_frames")[1], lookup(cfg, "env.frames_per_batch")[1]
     if _integer(total) and _integer(batch) and 1 <= total < batch:
         problems.append(f"env.total_frames={total} must be at least one collected batch "
                         f"(env.frames_per_batch={batch})")
-    envs = _lookup(cfg, "env.num_envs")[1]
+    envs = lookup(cfg, "env.num_envs")[1]
     for key in ("env.frames_per_batch", "env.eval_episodes"):
-        value = _lookup(cfg, key)[1]
+        value = lookup(cfg, key)[1]
         if _integer(envs) and envs > 1 and _integer(value) and value % envs:
             problems.append(f"{key}={value} must be a multiple of env.num_envs={envs} "
                             "(each collected batch and evaluation steps every env alike)")
-    present, backends = _lookup(cfg, "logger.backends")
+    present, backends = lookup(cfg, "logger.backends")
     if present and backends != "auto":
         names = [backends] if isinstance(backends, str) else list(backends or [])
         unknown = [b for b in names if b not in LOGGER_BACKENDS]
         if unknown or not names:
             problems.append(f"logger.backends={_show(backends)} must be auto or a list of "
                             f"{', '.join(LOGGER_BACKENDS)}")
-    if _lookup(cfg, "resume")[1] is True and _lookup(cfg, "overwrite")[1] is True:
+    if lookup(cfg, "resume")[1] is True and lookup(cfg, "overwrite")[1] is True:
         problems.append("resume=true and overwrite=true contradict each other: resume "
                         "continues the run's checkpoint, overwrite deletes it")
     return problems
@@ -407,5 +290,4 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
         raise ValueError("inconsistent config:\n  " + "\n  ".join(dict.fromkeys(problems)))
 
 
-__all__ = ["ALIASES", "DEFAULTS", "FIT_KEYS", "POTENTIAL_KINDS", "RANGES", "device_problem",
-           "range_problems", "regroup_config", "rename_overrides", "setting", "validate_config"]
+__all__ = ["LOGGER_BACKENDS", "RANGES", "device_problem", "range_problems", "validate_config"]
