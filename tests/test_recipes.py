@@ -139,6 +139,21 @@ def test_td3_bc_hybrid_baseline_smoke(tmp_path, q_filter, keys):
         "bc_lambda": 0.01, "q_filter": q_filter == "true"}
 
 
+@pytest.mark.parametrize("script", ["td3_shaping.py", "sac_shaping.py"])
+def test_recipe_with_several_envs_per_step(tmp_path, script):
+    """``env.num_envs=2`` on Reach-2D with 3-step returns: 400 env steps are 2 × 200
+    collected in [2, T] batches; the updates per batch and the evaluation rows are
+    those of one env."""
+    algo = "td3" if script.startswith("td3") else "sac"
+    tiny = [o.replace("td3.", f"{algo}.") for o in TINY]
+    summary = run_recipe(script, tmp_path, *tiny, "env.num_envs=2", f"{algo}.nstep=3",
+                         "env.eval_episodes=2")
+    rows = read_metrics(tmp_path)
+    assert summary["env_steps"] == 400 and summary["config"]["env"]["num_envs"] == 2
+    assert [int(r["step"]) for r in rows] == [0, 400]
+    assert int(rows[-1]["updates"]) == 400 // 200 * 2
+
+
 def test_sac_recipe_smoke(tmp_path):
     summary = run_recipe("sac_shaping.py", tmp_path, *[o.replace("td3.", "sac.") for o in TINY])
     assert summary["env_steps"] == 400 and "alpha" in read_metrics(tmp_path)[0]

@@ -1,4 +1,4 @@
-"""One-off probe: what acting on B envs at once would save per env step.
+"""One-off probe: what acting on B envs at once saves per env step.
 
 A robot-task run acts at one state per call: the acting policy (with the default BC
 reference: two actors, the twin critics and Φ at both candidates), TorchRL's
@@ -7,14 +7,14 @@ evaluation plays its 10 episodes one after the other. This probe builds the defa
 PickAndPlace run (the recipe's config and builder, a short BC pre-training, since
 only time is measured), then times, per env step:
 
-* collection: TorchRL's ``Collector`` with the run's exploration policy on
-  the run's env (B = 1), on ``SerialEnv(B, make_env)`` for B = 2, 4, and on TorchRL's
-  ``GymWrapper`` around one gymnasium ``SyncVectorEnv`` of B Fetch envs (same-step
-  auto-reset, the 40-step horizon as gymnasium's time limit) for B = 1, 2, 4, 8;
-* evaluation: :func:`rlshape.evaluation.evaluate` for 10 episodes on one env and on
-  ``SerialEnv(10)`` (one batched rollout).
+* collection: TorchRL's ``Collector`` with the run's exploration policy on one env
+  (``env.num_envs=1``), on ``SerialEnv(B, make_env)`` for B = 2, 4, and on
+  ``make_env("fetch-pick-place", num_envs=B)`` (one gymnasium ``SyncVectorEnv`` under
+  TorchRL's ``GymWrapper``: one TorchRL step for all B copies) for B = 2, 4, 8, 10;
+* evaluation: :func:`rlshape.evaluation.evaluate` for 10 episodes on one env, on
+  ``SerialEnv(10)`` and on ``num_envs=10`` (one batched rollout each).
 
-Nothing here changes the library; it sizes the lever before anyone builds it::
+It sized the ``env.num_envs`` lever before it was built, and measures it since::
 
     OMP_NUM_THREADS=1 python benchmarks/ad_hoc/batched_acting.py --out <folder>
 """
@@ -48,24 +48,6 @@ def collect_seconds_per_step(env, policy, steps: int) -> float:
     return seconds / steps
 
 
-def gym_vector_env(num_envs: int):
-    """TorchRL's ``GymWrapper`` around a gymnasium ``SyncVectorEnv`` of ``num_envs``
-    fixed-goal PickAndPlace envs: one TorchRL step for all of them."""
-    import gymnasium as gym
-    from torchrl.envs.libs.gym import GymWrapper
-
-    from rlshape.envs.fetch import ENV_ID, GOAL, HORIZON, FixedGoalWrapper
-    from rlshape.envs.gym_utils import SelectObservation
-
-    def one():
-        env = gym.make(ENV_ID, disable_env_checker=True, max_episode_steps=HORIZON)
-        return SelectObservation(FixedGoalWrapper(env, GOAL), key="observation")
-
-    vector = gym.vector.SyncVectorEnv([one] * num_envs,
-                                      autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
-    return GymWrapper(vector)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=4000, help="collected env steps per B")
@@ -79,7 +61,8 @@ def main() -> None:
     from rlshape.trainers import make_shaping_trainer
     from run_profile import compose
 
-    cfg = compose("fetch-pick-place", 400, ["demos.quality=suboptimal", "bc.epochs=20"])
+    cfg = compose("fetch-pick-place", 400, ["demos.quality=suboptimal", "bc.epochs=20",
+                                            "env.num_envs=1"])
     run = make_shaping_trainer(cfg, tempfile.mkdtemp(prefix="batched_acting_"))
     explore = run.trainer.collector.policy
     make = functools.partial(make_env, "fetch-pick-place")
@@ -90,15 +73,14 @@ def main() -> None:
         per_step = collect_seconds_per_step(env, explore, args.steps)
         rows.append({"part": "collection", "envs": b, "ms_per_env_step": round(per_step * 1e3, 3)})
         print(rows[-1], flush=True)
-    for b in (1, 2, 4, 8):
-        env = gym_vector_env(b)
+    for b in (2, 4, 8, 10):
+        env = make(num_envs=b)
         env.set_seed(0)
         per_step = collect_seconds_per_step(env, explore, args.steps)
-        rows.append({"part": "collection, gym vector env", "envs": b,
+        rows.append({"part": "collection, env.num_envs", "envs": b,
                      "ms_per_env_step": round(per_step * 1e3, 3)})
         print(rows[-1], flush=True)
-    for b in (1, 10):
-        env = make() if b == 1 else SerialEnv(b, make)
+    for b, env in ((1, make()), (10, SerialEnv(10, make)), ("num_envs=10", make(num_envs=10))):
         env.set_seed(0)
         evaluate(env, run.policy, num_episodes=10, max_steps=40)  # warm-up
         start = time.perf_counter()
