@@ -228,15 +228,16 @@ def test_gan_reference_preset_improves_on_bc_on_peginsertion(tmp_path):
 
 @pytest.mark.slow
 def test_default_recipe_keeps_and_improves_pickandplace(tmp_path):
-    """The default recipe (NF shaping, BC actor kept as a reference) on Fetch
-    PickAndPlace with sub-optimal demos, seed 0, 40k env steps: eval success back at
-    ≥ 0.9 and a return well above BC's. Measured in the committed 160k cell with the
-    same config (``benchmarks/results/robot_matrix``, ``shaping_nf_ref`` seed 0):
-    success 1.0 0.7 0.1 1.0 0.9 1.0 0.8 0.8 1.0 1.0 1.0 at 0–40k, return −25.4 (BC) →
-    −13.7 at 40k; this test's command with the [64, 64] default flow: 0.9 0.8 0.1 0.5
-    0.8 1.0 1.0 1.0 1.0 1.0 1.0, −26.4 (BC) → −9.9 at 40k (366 s, beside short
-    profiling jobs on the two cores; with the older [256, 256] flow it was 1.0 0.7 0.0
-    0.9 1.0 1.0 1.0 1.0 1.0 1.0 1.0, −11.4). Under the thesis's TD3
+    """The default recipe (NF shaping, BC actor kept as a reference, 10 envs per step)
+    on Fetch PickAndPlace with sub-optimal demos, seed 0, 40k env steps: the policy is
+    back at the demonstrator's success after its early dip (mean eval success over the
+    last five evaluations, 24k–40k, ≥ 0.8) with a return well above BC's. Measured in
+    the committed 160k cell with the same config (``benchmarks/results/vec10``,
+    ``shaping_nf_ref`` seed 0): success 1.0 0.6 0.0 0.8 0.6 1.0 1.0 1.0 0.9 0.7 0.9 at
+    0–40k (0.90 over 24k–40k), return −25.6 (BC) → −11.1 at 40k. With one env per step
+    (``env.num_envs=1``, ``benchmarks/results/flow64``): 0.9 0.8 0.1 0.5 0.8 1.0 1.0 1.0
+    1.0 1.0 1.0, −26.4 (BC) → −9.9. A single 10-episode evaluation moves by 0.1–0.3
+    between neighbours here, hence the mean. Under the thesis's TD3
     (``td3.proposal=none``) the same task is at 0.0–0.1 from 4k on."""
     pytest.importorskip("mujoco")
     summary = run_recipe("td3_shaping.py", tmp_path, "env=fetch-pick-place",
@@ -244,7 +245,9 @@ def test_default_recipe_keeps_and_improves_pickandplace(tmp_path):
                          timeout=5400)
     rows = read_metrics(tmp_path)
     bc_return = float(rows[0]["eval_return"])  # the BC actor, before RL
+    late = [float(r["eval_success"]) for r in rows if int(r["step"]) >= 24000]
     assert summary["config"]["td3"]["proposal"] == "auto"
-    assert summary["final_eval_success"] >= 0.9, [r["eval_success"] for r in rows]
-    assert summary["final_eval_return"] > bc_return + 5.0, (summary["final_eval_return"],
-                                                              bc_return)
+    assert summary["config"]["env"]["num_envs"] == 10
+    assert len(late) >= 5 and sum(late) / len(late) >= 0.8, [r["eval_success"] for r in rows]
+    assert summary["final_eval_return"] > bc_return + 10.0, (summary["final_eval_return"],
+                                                               bc_return)
