@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -123,8 +124,11 @@ TINY = ["env.total_frames=400", "env.frames_per_batch=200", "env.updates_per_bat
 def test_td3_recipe_smoke_on_each_task(tmp_path, task):
     if task != "reach2d":
         pytest.importorskip("mujoco")
-    summary = run_recipe("td3_shaping.py", tmp_path, f"env={task}", *TINY)
-    assert summary["env_steps"] == 400
+    # the robot presets step several envs at once: one evaluation episode per env
+    num_envs = OmegaConf.load(ROOT / "recipes" / "config" / "env" / f"{task}.yaml").num_envs
+    summary = run_recipe("td3_shaping.py", tmp_path, f"env={task}", *TINY,
+                         f"env.eval_episodes={num_envs}")
+    assert summary["env_steps"] == 400 and summary["config"]["env"]["num_envs"] == num_envs
     assert 0.0 <= summary["final_eval_success"] <= 1.0
     assert summary["config"]["env"]["name"] == task
 

@@ -2,7 +2,7 @@
 # gamma 0.975 as in the original PegInsertion code.
 name: peg3d
 kwargs: {}               # passed to rlshape.envs.make_env (e.g. {start_noise: 0.02})
-num_envs: 1              # copies of the env stepped together (one policy call for all; 1 = one env)
+num_envs: 10             # copies of the env stepped together (one policy call for all; 1 = one env)
 horizon: 40
 gamma: 0.975
 optimal_return: null     # unknown; the scripted optimal expert scores -7
