@@ -213,11 +213,13 @@ def test_bc_lambda_with_a_potential_warns(tmp_path):
 
 @pytest.mark.slow
 def test_gan_reference_preset_improves_on_bc_on_peginsertion(tmp_path):
-    """``method=shaping_gan_ref`` on PegInsertion (sub-optimal demos, seed 0) keeps
-    the task from 8k env steps and ends well above BC. Measured (the same config):
-    success 1.0 0.0 0.4 0.5 at 0–6k, then 1.0 at every evaluation from 8k to 18k,
-    returns −10, −15, −21, −9.1, −8.0 at 8k–16k; BC −19.7. The plain shaped recipe
-    (thesis TD3) is at 0.0 from 4k on this task."""
+    """``method=shaping_gan_ref`` on PegInsertion (sub-optimal demos, seed 0, the
+    preset's 10 envs per step) keeps the task from 8k env steps and ends well above BC.
+    Measured (the same config): success 1.0 0.1 0.6 0.7 at 0–6k, then 1.0 at every
+    evaluation from 8k to 16k, returns −12.0, −18.2, −20.9, −12.4, −10.9 at 8k–16k; BC
+    −18.0 (255 s beside the CI run). With one env per step it was 1.0 0.0 0.4 0.5, then
+    1.0 from 8k, −10, −15, −21, −9.1, −8.0; BC −19.7. The plain shaped recipe (thesis
+    TD3) is at 0.0 from 4k on this task."""
     pytest.importorskip("mujoco")
     summary = run_recipe("td3_shaping.py", tmp_path, "env=peg3d", "demos.quality=suboptimal",
                          "seed=0", "method=shaping_gan_ref", "env.total_frames=16000",
@@ -238,7 +240,8 @@ def test_default_recipe_keeps_and_improves_pickandplace(tmp_path):
     last five evaluations, 24k–40k, ≥ 0.8) with a return well above BC's. Measured in
     the committed 160k cell with the same config (``benchmarks/results/vec10``,
     ``shaping_nf_ref`` seed 0): success 1.0 0.6 0.0 0.8 0.6 1.0 1.0 1.0 0.9 0.7 0.9 at
-    0–40k (0.90 over 24k–40k), return −25.6 (BC) → −11.1 at 40k. With one env per step
+    0–40k (0.90 over 24k–40k), return −25.6 (BC) → −11.1 at 40k; this test's command gave
+    the same numbers (282 s beside the CI run). With one env per step
     (``env.num_envs=1``, ``benchmarks/results/flow64``): 0.9 0.8 0.1 0.5 0.8 1.0 1.0 1.0
     1.0 1.0 1.0, −26.4 (BC) → −9.9. A single 10-episode evaluation moves by 0.1–0.3
     between neighbours here, hence the mean. Under the thesis's TD3
