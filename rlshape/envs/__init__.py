@@ -75,6 +75,12 @@ def make_env(name: str, **kwargs: Any) -> EnvBase:
         (tensor([-1.]), tensor([False]))
         >>> make_env("reach2d", batch_size=[4]).reset()["observation"].shape
         torch.Size([4, 2])
+
+        ``num_envs`` copies stepped together (the robot tasks: one gymnasium vector
+        env; copy ``i`` of an env seeded ``s`` is the env seeded ``s + i``):
+
+        >>> make_env("reach2d", num_envs=3).batch_size
+        torch.Size([3])
     """
     module, bound = _task_module(name)
     return module.make(**{**bound, **kwargs})
