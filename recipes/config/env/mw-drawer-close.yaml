@@ -1,7 +1,7 @@
 # MW-drawer-close (MetaWorld 3 drawer-close-v3; thesis Table 5.1 long-horizon task; Appendix A).
 name: mw-drawer-close
 kwargs: {obs: reduced}   # passed to rlshape.envs.make_env; obs: full for the 39-d state
-num_envs: 1              # copies of the env stepped together (one policy call for all; 1 = one env)
+num_envs: 1              # copies of the env stepped together; the MetaWorld tasks take only 1
 horizon: 150             # the thesis's horizon
 gamma: 0.99
 optimal_return: null     # unknown
