@@ -271,13 +271,15 @@ def test_num_envs_copy_i_is_the_single_env_seeded_seed_plus_i(name):
     _need("mujoco")
     from rlshape.envs.fetch import expert_action as fetch_expert
 
-    def policy(td):
+    def policy(td):  # one action per state, whatever the batch shape
         obs = td["observation"].numpy().astype(np.float64)
+        rows = obs.reshape(-1, obs.shape[-1])
         if name == "fetch-pick-place":
-            act = np.stack([fetch_expert(o) for o in obs.reshape(-1, obs.shape[-1])])
+            act = np.stack([fetch_expert(o) for o in rows])
         else:
-            act = np.tile(np.array([0.3, -0.2, 0.1, 0.0]), (obs.reshape(-1, obs.shape[-1]).shape[0], 1))
-        return td.set("action", torch.as_tensor(act.reshape(*obs.shape[:-1], 4), dtype=torch.float32))
+            act = np.tile([0.3, -0.2, 0.1, 0.0], (len(rows), 1))
+        act = torch.as_tensor(act, dtype=torch.float32).reshape(*obs.shape[:-1], 4)
+        return td.set("action", act)
 
     env = make_env(name, num_envs=3)
     assert env.batch_size == (3,)

@@ -104,7 +104,8 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "env.total_frames": count(1), "env.frames_per_batch": count(1),
     "env.updates_per_batch": count(1), "env.eval_every": count(1),
     "env.eval_episodes": count(1), "env.horizon": count(1), "env.init_random_frames": count(0),
-    "env.demo_episodes": count(1), "env.num_envs": count(1), "env.gamma": interval(0, 1, open_low=True, open_high=True),
+    "env.demo_episodes": count(1), "env.num_envs": count(1),
+    "env.gamma": interval(0, 1, open_low=True, open_high=True),
     "env.optimal_return": optional((_number, "a number")),
     "demos.episodes": count(1), "demos.noise": at_least_zero(),
     "potential.ensemble": count(1),
@@ -131,6 +132,7 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "checkpoint.on_signal": flag(),
     **{f"{algo}.{key}": rule for algo in ("td3", "sac") for key, rule in _ALGO.items()},
 }
+
 
 def _show(value: Any) -> str:
     if isinstance(value, bool):
@@ -182,11 +184,12 @@ def range_problems(cfg: Any) -> list[str]:
         problems.append(f"env.total_frames={total} must be at least one collected batch "
                         f"(env.frames_per_batch={batch})")
     envs = lookup(cfg, "env.num_envs")[1]
-    for key in ("env.frames_per_batch", "env.eval_episodes"):
-        value = lookup(cfg, key)[1]
-        if _integer(envs) and envs > 1 and _integer(value) and value % envs:
-            problems.append(f"{key}={value} must be a multiple of env.num_envs={envs} "
-                            "(each collected batch and evaluation steps every env alike)")
+    if _integer(envs) and envs > 1:
+        for key in ("env.frames_per_batch", "env.eval_episodes"):
+            value = lookup(cfg, key)[1]
+            if _integer(value) and value % envs:
+                problems.append(f"{key}={value} must be a multiple of env.num_envs={envs} "
+                                "(each collected batch and evaluation steps every env alike)")
     present, backends = lookup(cfg, "logger.backends")
     if present and backends != "auto":
         names = [backends] if isinstance(backends, str) else list(backends or [])
