@@ -7,10 +7,9 @@ through the functions and classes here. :data:`PRIVATE_NAMES` lists them, and
 ``tests/test_torchrl_private.py`` fails, naming the attribute, when an installed
 TorchRL no longer has one (the pin is ``torchrl<0.15``):
 
-* losses: the priority weight and loss reduction of ``LossModule``, ``TD3Loss``'s
-  detached critic parameters, the cached vmapped critic calls of ``TD3Loss`` /
-  ``SACLoss`` (:data:`VMAPPED_CRITIC_CALLS`) and the two construction steps a
-  subclass hooks into (``_make_vmap``, ``_set_in_keys``; see :class:`LossHooks`);
+* losses: the priority weight and loss reduction of ``LossModule``, the cached
+  vmapped critic calls of ``TD3Loss`` / ``SACLoss`` (:data:`VMAPPED_CRITIC_CALLS`)
+  and the two construction steps a subclass hooks into (``_make_vmap``, ``_set_in_keys``; see :class:`LossHooks`);
 * modules: ``MLP``'s output reshape flag and ``TanhModule``'s bounds (the fused
   actor evaluates ``TanhModule``'s map itself: :func:`tanh_squash`);
 * parameters: a ``TensorDictParams``' own parameter and buffer dicts;
@@ -34,7 +33,6 @@ PRIVATE_NAMES: tuple[tuple[str, str, str], ...] = (
     ("LossModule", "_reduce_loss", "fused TD3 reduces its losses as TD3Loss does"),
     ("TD3Loss, SACLoss", "_make_vmap", "shaped losses wrap the vmapped critic calls (LossHooks)"),
     ("TD3Loss, SACLoss", "_set_in_keys", "shaped losses drop the Φ cache from in_keys (LossHooks)"),
-    ("TD3Loss", "_cached_detach_qvalue_network_params", "fused TD3 actor loss"),
     ("TD3Loss", "_vmap_qvalue_network00", "Φ evaluated once outside the vmap"),
     ("SACLoss", "_vmap_qnetworkN0", "Φ outside the vmap; fused SAC critic calls"),
     ("SACLoss", "_vmap_qnetwork00", "the same, SAC v1"),
@@ -58,11 +56,6 @@ def priority_weight(loss: LossModule, tensordict: TensorDictBase) -> torch.Tenso
 def reduce_loss(loss: LossModule, value: torch.Tensor, tensordict: TensorDictBase) -> torch.Tensor:
     """``value`` reduced by the loss's ``reduction`` (no priority weights)."""
     return loss._reduce_loss(value, tensordict=tensordict, weights=None)
-
-
-def detached_critic_params(loss: TD3Loss) -> TensorDictBase:
-    """``TD3Loss``'s critic parameters, detached (the actor loss's critic)."""
-    return loss._cached_detach_qvalue_network_params
 
 
 #: (cached vmapped critic call of the base loss, whether its input carries the copy dim)
@@ -199,6 +192,6 @@ def optim_count(trainer: Any) -> int:
 
 
 __all__ = ["LossHooks", "MultiStepWindow", "PRIVATE_NAMES", "VMAPPED_CRITIC_CALLS",
-           "critic_call", "detached_critic_params", "keys_as_properties_on_bases",
+           "critic_call", "keys_as_properties_on_bases",
            "mlp_reshapes_output", "optim_count", "own_tensor_dicts", "priority_weight",
            "reduce_loss", "replace_critic_call", "tanh_squash", "vmapped_critic_calls"]

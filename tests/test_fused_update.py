@@ -6,6 +6,7 @@ rounding: outputs, metadata and every parameter gradient, for the cases of
 """
 from __future__ import annotations
 
+import copy
 import warnings
 
 import pytest
@@ -330,6 +331,36 @@ def test_distilled_potential_approximates_its_teacher_and_is_opt_in():
         student.fit(demos)
     with pytest.raises(ValueError, match="fitted"):
         DistilledPotential.distill(GANPotential(3, 2), demos)
+
+
+def test_fused_losses_follow_optimiser_target_and_state_dict_updates():
+    """The fused update reads the loss's parameters by direct reference, kept between
+    calls: optimiser steps, SoftUpdate and load_state_dict must all show in the next
+    losses exactly as in TorchRL's."""
+    from torchrl.objectives import SoftUpdate
+
+    actor, critic = make_nets("td3")  # two copies: TD3Loss shares the actor's weights
+    stock = TD3Loss(actor_network=actor, qvalue_network=critic, **base_kwargs("td3"))
+    fused = FusedTD3Loss(actor_network=copy.deepcopy(actor), qvalue_network=critic,
+                         **base_kwargs("td3"))
+    fused.load_state_dict(stock.state_dict())
+    td = make_data((9,))
+    for loss in (stock, fused):
+        loss.make_value_estimator(ValueEstimators.TD0, gamma=0.9)
+        optim = torch.optim.Adam(loss.parameters(), lr=0.01)
+        updater = SoftUpdate(loss, tau=0.5)
+        for _ in range(2):  # the second pass reads the references the first one kept
+            torch.manual_seed(0)
+            (loss.value_loss(td.clone())[0] + loss.actor_loss(td.clone())[0]).backward()
+            optim.step()
+            optim.zero_grad()
+            updater.step()
+    assert_close_runs(stock, fused, td)
+    with torch.no_grad():  # a new state dict, e.g. a checkpoint
+        state = {k: v + 0.1 if v.is_floating_point() else v for k, v in stock.state_dict().items()}
+    stock.load_state_dict(state)
+    fused.load_state_dict(state)
+    assert_close_runs(stock, fused, td)
 
 
 def test_lazy_actor_metadata_is_the_value_at_call_time():

@@ -28,7 +28,6 @@ ROOT = pathlib.Path(__file__).resolve().parents[1] / "rlshape"
     (LossModule, "_maybe_get_priority_weight"), (LossModule, "_reduce_loss"),
     (TD3Loss, "_make_vmap"), (SACLoss, "_make_vmap"),
     (TD3Loss, "_set_in_keys"), (SACLoss, "_set_in_keys"),
-    (TD3Loss, "_cached_detach_qvalue_network_params"),
     (MultiStepTransform, "_inv_call"), (MultiStepTransform, "_validate"),
     (MultiStepTransform, "_append_tensordict"), (postprocs, "_multi_step_func"),
 ])
@@ -49,8 +48,6 @@ def test_loss_helpers_do_what_the_fused_update_assumes():
     assert _torchrl.priority_weight(loss, td) is None  # no priority key: no weights
     value = torch.arange(4.0)
     torch.testing.assert_close(_torchrl.reduce_loss(loss, value, td), value.mean())
-    detached = _torchrl.detached_critic_params(loss)
-    assert not any(p.requires_grad for p in detached.values(True, True))
     assert [n for n, _ in _torchrl.vmapped_critic_calls(loss)] == ["_vmap_qvalue_network00"]
     assert _torchrl.critic_call(loss, "_vmap_qvalue_network00") is not None, (
         "TD3Loss no longer caches its vmapped critic call as _vmap_qvalue_network00")

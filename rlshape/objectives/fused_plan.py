@@ -24,7 +24,7 @@ from torchrl.modules import MLP, TanhModule
 from rlshape._torchrl import mlp_reshapes_output, own_tensor_dicts, tanh_squash
 from rlshape.models import Standardized
 
-__all__ = ["MLPPlan", "ActorPlan", "PlainParams", "probe_critic"]
+__all__ = ["MLPPlan", "ActorPlan", "CopiesOf", "PlainParams", "probe_critic"]
 
 #: up to this many rows per call an MLP plan runs row-major (``x·Wᵀ + b``): at one
 #: or two states the features-first ``W·x`` products were 2-4x slower on CPU
@@ -111,6 +111,16 @@ class MLPPlan:
                 steps.append(layer)
         return cls(steps, layers[0].in_features, norm)
 
+    def keys(self) -> list[tuple]:
+        """Every parameter / buffer key the plan reads."""
+        keys = [] if self.norm is None else [self.norm[0] + ("loc",), self.norm[0] + ("scale",)]
+        for step in self.steps:
+            if isinstance(step, tuple):
+                keys += list(step)
+            elif isinstance(step, _LayerNormStep):
+                keys += [step.weight, step.bias]
+        return keys
+
     def __call__(self, params: TensorDictBase | "PlainParams", x: Tensor, copies: bool) -> Tensor:
         """``x [*B, in]`` (or ``[C, *B, in]`` with ``copies``, params ``[C, ...]``)."""
         # Features-first layout h = W·x + b ([C, out, N]): the weight gradient
@@ -181,6 +191,22 @@ class PlainParams:
         if slot is None:
             slot = self._slots[key] = self._resolve(key)
         return slot[0][slot[1]]
+
+
+class CopiesOf:
+    """``params.get(key)[index]``, detached: some copies of stacked parameters
+    (``index`` an int or a slice over the copy dimension) as a plan reads them,
+    without a TensorDict index per call. :meth:`snapshot` freezes their current
+    values (clones), e.g. before an optimiser step changes them."""
+
+    def __init__(self, params: "PlainParams | TensorDictBase", index: int | slice) -> None:
+        self.params, self.index = params, index
+
+    def get(self, key: NestedKey) -> Tensor:
+        return self.params.get(key)[self.index].detach()
+
+    def snapshot(self, keys: list) -> dict:
+        return {key: self.get(key).clone() for key in keys}
 
 
 @torch.no_grad()

@@ -39,10 +39,9 @@ from torch import Tensor
 from torchrl.objectives import TD3Loss
 from torchrl.objectives.utils import distance_loss
 
-from rlshape._torchrl import (detached_critic_params, keys_as_properties_on_bases, priority_weight,
-                              reduce_loss)
-from rlshape.objectives.fused_plan import (ActorPlan, MLPPlan, PlainParams, _names, _td,
-                                          probe_critic)
+from rlshape._torchrl import keys_as_properties_on_bases, priority_weight, reduce_loss
+from rlshape.objectives.fused_plan import (ActorPlan, CopiesOf, MLPPlan, PlainParams, _names,
+                                          _td, probe_critic)
 
 __all__ = ["FusedTD3", "FusedTD3Loss", "MLPPlan", "ActorPlan", "NEXT_PROPOSAL_ACTION_KEY",
            "NEXT_PROPOSAL_POTENTIAL_KEY"]
@@ -198,16 +197,23 @@ class FusedTD3:
         return values if copies else values.min(1)[0]
 
     def _plain_critic_params(self, prefix: tuple) -> PlainParams | TensorDictBase:
-        """The online critics' current parameters for the acting path, without a
-        TensorDict lookup per layer (kept while ``qvalue_network_params`` is)."""
-        owner = self.qvalue_network_params
+        """The online critics' current parameters (acting path and critic loss)."""
+        return self._plain("qvalue_network_params", prefix)
+
+    def _plain(self, name: str, prefix: tuple = ()) -> PlainParams | TensorDictBase:
+        """The loss's parameters ``name`` (e.g. ``"target_qvalue_network_params"``)
+        read by direct reference, without a TensorDict lookup per layer (that
+        bookkeeping costs about as much as a small layer); kept while the loss holds
+        the same ``TensorDictParams``. The tensors are the loss's own (gradients,
+        in-place optimiser and target updates all apply to them)."""
+        owner = getattr(self, name)
         if not isinstance(owner, TensorDictParams):
             return self._params(owner, prefix)
-        cache = self.__dict__.get("_plain_critic")
-        if cache is None or cache.root is not owner or cache.prefix != tuple(prefix or ()):
-            cache = PlainParams(owner, tuple(prefix or ()))
-            self.__dict__["_plain_critic"] = cache
-        return cache
+        cache = self.__dict__.setdefault("_plain_params", {})
+        plain = cache.get(name)
+        if plain is None or plain.root is not owner or plain.prefix != tuple(prefix or ()):
+            plain = cache[name] = PlainParams(owner, tuple(prefix or ()))
+        return plain
 
     def _total_q(self, critic: MLPPlan, params: TensorDictBase, tensordict: TensorDictBase,
                  action: Tensor, prefix: NestedKey | None, cached: Tensor | None = None) -> Tensor:
@@ -235,10 +241,10 @@ class FusedTD3:
         tensordict = tensordict.clone(False)
         act = tensordict.get(keys.action)
         noise = (torch.randn_like(act) * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
-        target_q = self._params(self.target_qvalue_network_params, prefix)
+        target_q = self._plain("target_qvalue_network_params", prefix)
         with torch.no_grad():
             next_obs = tensordict.get(_join("next", actor.in_key))
-            next_action = (actor(self.target_actor_network_params, next_obs) + noise).clamp(
+            next_action = (actor(self._plain("target_actor_network_params"), next_obs) + noise).clamp(
                 self.min_action, self.max_action)
             x, inputs = self._critic_inputs(critic, tensordict, next_action, prefix="next")
             batch = tensordict.batch_size
@@ -257,7 +263,7 @@ class FusedTD3:
                     ref.get(NEXT_PROPOSAL_POTENTIAL_KEY, None)).min(0)[0])
         tensordict.set(("next", keys.state_action_value), next_value.unsqueeze(-1))
         x, inputs = self._critic_inputs(critic, tensordict, None)
-        params = self._params(self.qvalue_network_params, prefix)
+        params = self._plain("qvalue_network_params", prefix)
         current = critic(params, x.expand(self.num_qvalue_nets, *x.shape), copies=True)
         phi = self._potential_at(inputs, tensordict.batch_size, self._cached_phi(tensordict))
         if phi is not None:
@@ -278,10 +284,10 @@ class FusedTD3:
         if plan is None or priority_weight(self, tensordict) is not None:
             return TD3Loss.actor_loss(self, tensordict)
         actor, critic, prefix = plan
-        action = actor(self.actor_network_params, tensordict.get(actor.in_key))
+        action = actor(self._plain("actor_network_params"), tensordict.get(actor.in_key))
         x, inputs = self._critic_inputs(critic, tensordict, action)
-        params = self._params(detached_critic_params(self), prefix)
-        q = critic(params[0], x, copies=False)
+        params = self._plain("qvalue_network_params", prefix)  # detached by CopiesOf
+        q = critic(CopiesOf(params, 0), x, copies=False)
         phi = self._potential_at(inputs, tensordict.batch_size, None)
         if phi is not None:
             q = q + phi
@@ -289,13 +295,13 @@ class FusedTD3:
         loss = reduce_loss(self, -q, tensordict)
         # the other copies only feed the metadata: evaluated when it is read, on a
         # snapshot of their weights taken now (an optimiser step may come first)
-        rest = params[1:].clone()
+        rest, others = CopiesOf(params, slice(1, None)).snapshot(critic.keys()), self.num_qvalue_nets - 1
         x, q0 = x.detach(), q.detach()
         phi = None if phi is None else phi.detach()
 
         def all_copies() -> Tensor:
             with torch.no_grad():
-                out = critic(rest, x.expand(rest.batch_size[0], *x.shape), copies=True)
+                out = critic(rest, x.expand(others, *x.shape), copies=True)
                 out = out if phi is None else out + phi
             return torch.cat([q0.unsqueeze(0), out.squeeze(-1)], 0)
 
