@@ -10,8 +10,9 @@ with ``.step()`` = one update, on fixed batches).
 * ``rlshape_*``: the library's path as the recipes' steppers run it
   (``rlshape.trainers.steppers``): ``FusedTD3Loss`` / ``FusedSACLoss`` /
   ``PotentialShapingLoss`` with
-  Φ cached at insertion, ``rlshape.optim.make_adam``, soft update once per epoch
-  (here: after every actor update, like the references, so the work is the same).
+  Φ cached at insertion, ``rlshape.optim.make_adam``, ``rlshape.optim.SoftUpdate``
+  (TorchRL's update with one foreach kernel call) once per epoch or after every actor
+  update (here: after every actor update, like the references, so the work is the same).
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss, group_optimizers
 from rlshape.data import actor_states
 from rlshape.models import make_critic, make_sac_actor, make_td3_actor
 from rlshape.objectives import FusedSACLoss, FusedTD3Loss, PotentialShapingLoss
-from rlshape.optim import make_adam
+from rlshape.optim import SoftUpdate as RlshapeSoftUpdate, make_adam
 
 HIDDEN = (256, 256, 256)
 POLICY_DELAY = 2
@@ -92,6 +93,7 @@ class RlshapeTD3(TorchRLTD3):
         else:
             loss = PotentialShapingLoss(TD3Loss, potential=potential, fused=fused, **kwargs)
         super().__init__(obs_dim, act_dim, batch, loss=loss)
+        self.updater = RlshapeSoftUpdate(self.loss, tau=0.05)
         adam = make_adam if fused_adam else (lambda p, lr: torch.optim.Adam(p, lr=lr))
         self.optim_critic = adam(self.loss.qvalue_network_params.values(True, True), lr=1e-3)
         self.optim_actor = adam(self.loss.actor_network_params.values(True, True), lr=1e-3)
@@ -199,7 +201,7 @@ class RlshapeSAC:
         self.optim_critic = make_adam(self.loss.qvalue_network_params.values(True, True), lr=1e-3)
         self.optim_actor = make_adam(self.loss.actor_network_params.values(True, True), lr=1e-3)
         self.optim_alpha = make_adam([self.loss.log_alpha], lr=3e-4)
-        self.updater = SoftUpdate(self.loss, tau=0.05)
+        self.updater = RlshapeSoftUpdate(self.loss, tau=0.05)
         self.batch = batch
         self.actor_batch = (batch if demo_states is None
                             else actor_states(batch, demo_states, ["observation"]))

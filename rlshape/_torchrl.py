@@ -44,6 +44,7 @@ PRIVATE_NAMES: tuple[tuple[str, str, str], ...] = (
      "TerminalAwareMultiStep"),
     ("torchrl.data.postprocs.postprocs", "_multi_step_func", "TerminalAwareMultiStep"),
     ("Trainer", "_optim_count", "checkpoints and ScaleScheduleHook(unit='optim_steps')"),
+    ("TargetNetUpdater", "_target_names, _source_names", "rlshape.optim.SoftUpdate's leaf pairs"),
 )
 
 # -- losses ---------------------------------------------------------------------------
@@ -153,6 +154,12 @@ def own_tensor_dicts(owner: Any) -> tuple[dict, dict]:
     return owner._parameters, owner._buffers
 
 
+def target_pairs(updater: Any) -> list[tuple[str, str]]:
+    """``(source, target)`` attribute names of the loss a TorchRL target updater
+    (``SoftUpdate``) pairs, e.g. ``("qvalue_network_params", "target_qvalue_network_params")``."""
+    return list(zip(updater._source_names, updater._target_names))
+
+
 # -- n-step ---------------------------------------------------------------------------
 
 class MultiStepWindow(MultiStepTransform):
@@ -194,4 +201,5 @@ def optim_count(trainer: Any) -> int:
 __all__ = ["LossHooks", "MultiStepWindow", "PRIVATE_NAMES", "VMAPPED_CRITIC_CALLS",
            "critic_call", "keys_as_properties_on_bases",
            "mlp_reshapes_output", "optim_count", "own_tensor_dicts", "priority_weight",
-           "reduce_loss", "replace_critic_call", "tanh_squash", "vmapped_critic_calls"]
+           "reduce_loss", "replace_critic_call", "tanh_squash", "target_pairs",
+           "vmapped_critic_calls"]

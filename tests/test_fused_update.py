@@ -517,3 +517,41 @@ def test_plain_params_read_the_current_tensors():
     state = {k: v + 1 for k, v in stacked.state_dict().items()}
     stacked.load_state_dict(state)
     torch.testing.assert_close(plain.get(("net", "0", "weight")), state["module.net.0.weight"])
+
+
+def test_soft_update_is_torchrls_bit_for_bit_and_follows_replaced_tensors():
+    """rlshape.optim.SoftUpdate: TorchRL's update exactly, also after the loss's
+    tensors are replaced (``.to(dtype)``) or their data swapped in place."""
+    from torchrl.objectives import SoftUpdate as TorchRLSoftUpdate
+
+    from rlshape.optim import SoftUpdate
+
+    actor, critic = make_nets("td3")
+    ours = TD3Loss(actor_network=actor, qvalue_network=critic, **base_kwargs("td3"))
+    theirs = copy.deepcopy(ours)
+    u_ours, u_theirs = SoftUpdate(ours, tau=0.3), TorchRLSoftUpdate(theirs, tau=0.3)
+
+    def move(fn):
+        with torch.no_grad():
+            for loss in (ours, theirs):
+                for p in loss.parameters():
+                    fn(p)
+
+    for step in range(3):
+        move(lambda p: p.mul_(1.1).add_(0.01))
+        u_ours.step()
+        u_theirs.step()
+        if step == 1:  # swap a source's data behind the kept tensors' back
+            for loss in (ours, theirs):
+                w = next(iter(loss.qvalue_network_params.values(True, True)))
+                w.data = w.data + 1.0
+    for loss in (ours, theirs):
+        loss.double()  # replaced tensors: rebuilt
+    move(lambda p: p.add_(0.5))
+    u_ours.step()
+    u_theirs.step()
+    a, b = ours.state_dict(), theirs.state_dict()
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    assert a["target_qvalue_network_params.module.0.weight"].dtype == torch.float64

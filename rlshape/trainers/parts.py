@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import torch
-from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss
+from torchrl.objectives import SACLoss, TD3Loss
 
 from rlshape.config import setting
 from rlshape.data import RETURN_BOUND_KEY, ShapingReplay
@@ -27,7 +27,7 @@ from rlshape.models import (make_critic, make_exploration_policy, make_sac_actor
                             observation_stats, pessimistic_value)
 from rlshape.objectives import FusedSACLoss, FusedTD3Loss, PotentialShapingLoss, td3_bc_actor_loss
 from rlshape.objectives.proposals import ProposalPolicy, ReferenceProposal
-from rlshape.optim import make_adam
+from rlshape.optim import SoftUpdate, make_adam
 from rlshape.trainers.options import (actor_learning_rate, critic_start, target_update_mode,
                                       use_proposal, use_return_bound)
 from rlshape.trainers.steppers import ShapingSACStepper, ShapingTD3Stepper
