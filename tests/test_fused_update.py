@@ -474,7 +474,7 @@ def test_small_batches_run_row_major_and_match_torchrl(rows, layer_norm):
     from torchrl.data import Bounded
 
     from rlshape.models import make_critic, make_td3_actor
-    from rlshape.objectives.fused_plan import ROWS_MAX
+    from rlshape.models.plans import ROWS_MAX
 
     assert ROWS_MAX == 8  # the parametrisation straddles it
     spec = Bounded(-torch.ones(ACT), torch.ones(ACT), (ACT,))
@@ -497,7 +497,7 @@ def test_plain_params_read_the_current_tensors():
     from tensordict.nn import TensorDictParams
 
     from rlshape.models import make_critic
-    from rlshape.objectives.fused_plan import PlainParams
+    from rlshape.models.plans import PlainParams
 
     critic = make_critic(OBS, ACT, (8,), obs_stats=(torch.zeros(OBS), torch.ones(OBS)))
     plain, td = PlainParams(critic), TensorDict.from_module(critic)

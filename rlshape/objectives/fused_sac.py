@@ -4,13 +4,13 @@ TorchRL's ``SACLoss`` evaluates the critic copies through ``vmap`` over
 ``TensorDictParams.to_module`` (``_vmap_qnetworkN0``, and ``_vmap_qnetwork00``
 for SAC v1). :class:`FusedCriticCall` replaces exactly those calls: it reads the
 critic's inputs, runs the critic MLP of every copy with one ``baddbmm`` per layer
-(:class:`~rlshape.objectives.fused_plan.MLPPlan`), adds ``k_t·Φ`` where the shaped
+(:class:`~rlshape.models.plans.MLPPlan`), adds ``k_t·Φ`` where the shaped
 loss has put Φ under ``cache_key`` (the total critic ``Q̃_i + k_t·Φ``, eq 3.20), and
 returns ``{state_action_value: [C, *B, 1]}``. Everything else — the actor's
 distribution, ``rsample`` and log-probabilities, the entropy terms, the targets,
 the value estimators, the reductions — is TorchRL's own code, unchanged, so the
 losses and gradients are TorchRL's to float rounding. Critics it does not cover
-(see :class:`~rlshape.objectives.fused_plan.MLPPlan`) keep TorchRL's vmap.
+(see :class:`~rlshape.models.plans.MLPPlan`) keep TorchRL's vmap.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from torchrl.objectives import SACLoss
 
 from rlshape._torchrl import (LossHooks, critic_call, keys_as_properties_on_bases,
                               replace_critic_call, vmapped_critic_calls)
-from rlshape.objectives.fused_plan import MLPPlan, _names, probe_critic
+from rlshape.models.plans import MLPPlan, module_names, probe_critic
 
 __all__ = ["FusedCriticCall", "FusedSACLoss", "fuse_critic_calls"]
 
@@ -73,7 +73,7 @@ def fuse_critic_calls(loss: Any, critic: TensorDictModuleBase, prefix: tuple,
     critic is an MLP plan that matches the module on a probe; True if it did."""
     if len(critic.out_keys) != 1:
         return False
-    plan = MLPPlan.of(critic, _names(critic))
+    plan = MLPPlan.of(critic, module_names(critic))
     params = loss.qvalue_network_params
     params = params.get(prefix) if prefix else params
     if plan is None or not probe_critic(plan, critic, params[0]):

@@ -21,7 +21,7 @@ It applies when the actor is a chain of ``TensorDictModule(MLP)`` /
 ``TanhModule`` steps from one observation key to the action, each critic is a
 ``TensorDictModule`` over a TorchRL ``MLP`` (or ``nn.Sequential``) of ``Linear``
 layers, LayerNorm layers and parameter-free activations (optionally behind a
-``Standardized`` input normalisation; see :mod:`rlshape.objectives.fused_plan`),
+``Standardized`` input normalisation; see :mod:`rlshape.models.plans`),
 and no prioritised weights are in the
 batch; a probe at construction compares it with the modules' own outputs. Where
 any of this fails, the base ``TD3Loss`` code runs (same values).
@@ -40,8 +40,8 @@ from torchrl.objectives import TD3Loss
 from torchrl.objectives.utils import distance_loss
 
 from rlshape._torchrl import keys_as_properties_on_bases, priority_weight, reduce_loss
-from rlshape.objectives.fused_plan import (ActorPlan, CopiesOf, MLPPlan, PlainParams, _names,
-                                          _td, probe_critic)
+from rlshape.models.plans import (ActorPlan, CopiesOf, MLPPlan, PlainParams, module_names,
+                                  probe_critic, tensordict_of)
 
 __all__ = ["FusedTD3", "FusedTD3Loss", "MLPPlan", "ActorPlan", "NEXT_PROPOSAL_ACTION_KEY",
            "NEXT_PROPOSAL_POTENTIAL_KEY"]
@@ -81,7 +81,7 @@ class FusedTD3:
         if len(critic.out_keys) != 1 or not isinstance(self.actor_network, TensorDictModuleBase):
             return None
         actor = ActorPlan.of(self.actor_network, action)
-        plan = MLPPlan.of(critic, _names(critic))
+        plan = MLPPlan.of(critic, module_names(critic))
         if actor is None or plan is None or not self._probe(actor, plan, critic, prefix):
             return None
         return actor, plan, prefix
@@ -94,7 +94,7 @@ class FusedTD3:
             first = actor.steps[0]
             obs = torch.randn(5, first.in_features, generator=g).to(ref)
             with self.actor_network_params.to_module(self.actor_network):
-                theirs = self.actor_network(_td({actor.in_key: obs}, [5])).get(
+                theirs = self.actor_network(tensordict_of({actor.in_key: obs}, [5])).get(
                     self.tensor_keys.action)
             if not torch.allclose(actor(self.actor_network_params, obs), theirs, atol=1e-5, rtol=1e-4):
                 return False

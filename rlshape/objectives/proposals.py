@@ -46,7 +46,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 
-from rlshape.objectives.fused_plan import PlainParams
+from rlshape.models.plans import PlainParams
 
 __all__ = ["PROPOSALS", "SELECTION_RULES", "ReferenceProposal", "ProposalPolicy"]
 

@@ -57,7 +57,8 @@ from rlshape.objectives.shaped_critic import (
     potential_name,
 )
 from rlshape.objectives.fused_sac import fuse_critic_calls
-from rlshape.objectives.fused_td3 import FusedTD3, _td, fused_option
+from rlshape.objectives.fused_td3 import FusedTD3, fused_option
+from rlshape.models.plans import tensordict_of
 from rlshape.potentials.base import PotentialBase
 from rlshape.schedules import Schedule, make_schedule
 
@@ -374,7 +375,7 @@ class ShapedTD3Loss(PotentialShapingLoss, FusedTD3, TD3Loss):
             phi = check_potential_output(potential, potential.potential(
                 inputs[sources["observation"]], inputs[sources[POTENTIAL_ACTION_KEY]]), batch)
         else:
-            phi = qvalue.evaluate_potential(_td(inputs, list(batch)))
+            phi = qvalue.evaluate_potential(tensordict_of(inputs, list(batch)))
         return self._shared.scale * phi if scaled else phi
 
 

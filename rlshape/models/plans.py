@@ -22,9 +22,10 @@ from torch import nn, Tensor
 from torchrl.modules import MLP, TanhModule
 
 from rlshape._torchrl import mlp_reshapes_output, own_tensor_dicts, tanh_squash
-from rlshape.models import Standardized
+from rlshape.models.networks import Standardized
 
-__all__ = ["MLPPlan", "ActorPlan", "CopiesOf", "PlainParams", "probe_critic"]
+__all__ = ["MLPPlan", "ActorPlan", "CopiesOf", "PlainParams", "module_names", "probe_critic",
+           "tensordict_of"]
 
 #: up to this many rows per call an MLP plan runs row-major (``x·Wᵀ + b``): at one
 #: or two states the features-first ``W·x`` products were 2-4x slower on CPU
@@ -35,7 +36,8 @@ ROWS_MAX = 8
 _ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU, nn.Identity)
 
 
-def _names(root: nn.Module) -> dict[int, tuple[str, ...]]:
+def module_names(root: nn.Module) -> dict[int, tuple[str, ...]]:
+    """``{id(submodule): its path of names}`` under ``root`` (the key prefix of its tensors)."""
     return {id(m): tuple(n.split(".")) if n else () for n, m in root.named_modules()}
 
 
@@ -222,7 +224,7 @@ def probe_critic(plan: MLPPlan, critic: TensorDictModuleBase, params0: TensorDic
             return False
         xs = [torch.randn(5, s, generator=g).to(ref) for s in sizes]
         with params0.to_module(critic):
-            theirs = critic(_td(dict(zip(critic.in_keys, xs)), [5])).get(critic.out_keys[0])
+            theirs = critic(tensordict_of(dict(zip(critic.in_keys, xs)), [5])).get(critic.out_keys[0])
         mine = plan(params0, torch.cat(xs, -1), copies=False)
         return mine.shape == theirs.shape and bool(torch.allclose(mine, theirs, atol=1e-5, rtol=1e-4))
     except Exception:  # any structure the plan misreads: the caller keeps TorchRL's code
@@ -238,7 +240,7 @@ class ActorPlan:
     @classmethod
     def of(cls, actor: TensorDictModuleBase, action_key: NestedKey) -> "ActorPlan | None":
         modules = list(actor.module) if isinstance(actor, TensorDictSequential) else [actor]
-        names = _names(actor)
+        names = module_names(actor)
         if len(actor.in_keys) != 1:
             return None
         key, steps = actor.in_keys[0], []
@@ -268,7 +270,8 @@ class ActorPlan:
         return x
 
 
-def _td(values: dict, batch: list) -> TensorDictBase:
+def tensordict_of(values: dict, batch: list) -> TensorDictBase:
+    """A TensorDict of ``{key: tensor}`` (nested keys allowed) with batch size ``batch``."""
     td = TensorDict(batch_size=batch)
     for key, value in values.items():
         td.set(key, value)

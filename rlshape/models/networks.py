@@ -145,7 +145,7 @@ def make_critic(
     critics, Ball et al. 2023). LayerNorm bounds how far the critic's output can
     grow away from the data, which is what throws a BC-initialised actor off in the
     first updates (``benchmarks/results/levers``). Not in the thesis; off by default.
-    The fused update (:mod:`rlshape.objectives.fused_plan`) covers these layers.
+    The fused update (:mod:`rlshape.models.plans`) covers these layers.
     ``obs_stats`` (loc, scale): the observation columns of the input are
     standardised (:class:`Standardized`; the action columns pass unchanged).
     ``initial_value``: the output layer's bias starts there (its weights keep
