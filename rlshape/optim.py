@@ -95,8 +95,10 @@ class SoftUpdate(_TorchRLSoftUpdate):
 
     def _leaves(self) -> tuple[list, list] | None:
         """``(target tensors, source tensors)``, paired by key, or ``None``."""
-        owners = self._owners()
-        key = [tuple(map(id, d.values())) for o in owners for d in own_tensor_dicts(o)]
+        try:  # the loss's TensorDictParams: their own dicts show a replaced tensor
+            key = [tuple(map(id, d.values())) for o in self._owners() for d in own_tensor_dicts(o)]
+        except AttributeError:  # other containers: TorchRL's step
+            return None
         cache = self.__dict__.get("_leaf_cache")
         if cache is not None and cache[0] == key:
             return cache[1]
