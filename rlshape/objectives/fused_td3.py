@@ -244,8 +244,9 @@ class FusedTD3:
         target_q = self._plain("target_qvalue_network_params", prefix)
         with torch.no_grad():
             next_obs = tensordict.get(_join("next", actor.in_key))
-            next_action = (actor(self._plain("target_actor_network_params"), next_obs) + noise).clamp(
-                self.min_action, self.max_action)
+            target_actor = self._plain("target_actor_network_params")
+            next_action = (actor(target_actor, next_obs) + noise).clamp(self.min_action,
+                                                                        self.max_action)
             x, inputs = self._critic_inputs(critic, tensordict, next_action, prefix="next")
             batch = tensordict.batch_size
             q_next = critic(target_q, x.expand(self.num_qvalue_nets, *x.shape), copies=True)
@@ -295,7 +296,8 @@ class FusedTD3:
         loss = reduce_loss(self, -q, tensordict)
         # the other copies only feed the metadata: evaluated when it is read, on a
         # snapshot of their weights taken now (an optimiser step may come first)
-        rest, others = CopiesOf(params, slice(1, None)).snapshot(critic.keys()), self.num_qvalue_nets - 1
+        rest = CopiesOf(params, slice(1, None)).snapshot(critic.keys())
+        others = self.num_qvalue_nets - 1
         x, q0 = x.detach(), q.detach()
         phi = None if phi is None else phi.detach()
 
