@@ -27,7 +27,7 @@ from rlshape.trainers import make_shaping_trainer
 @hydra.main(config_path="config", config_name="sac_shaping", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     run_dir = hydra.core.hydra_config.HydraConfig.get().runtime.output_dir
-    if cfg.resume and (done := finished_summary(run_dir)) is not None:
+    if (cfg.skip_done or cfg.resume) and (done := finished_summary(run_dir)) is not None:
         print(f"skipping {run_dir}: summary.json exists (the run has finished)")
         return done
     run = make_shaping_trainer(cfg, run_dir, exp_name="sac_shaping")

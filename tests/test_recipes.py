@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import subprocess
 import sys
@@ -161,6 +162,16 @@ def test_recipe_with_several_envs_per_step(tmp_path, script):
 def test_sac_recipe_smoke(tmp_path):
     summary = run_recipe("sac_shaping.py", tmp_path, *[o.replace("td3.", "sac.") for o in TINY])
     assert summary["env_steps"] == 400 and "alpha" in read_metrics(tmp_path)[0]
+
+
+def test_sac_recipe_logs_diagnostics_on_request_and_skips_a_finished_run(tmp_path):
+    tiny = [o.replace("td3.", "sac.") for o in TINY]
+    run_recipe("sac_shaping.py", tmp_path, *tiny, "diagnostics=true")
+    row = read_metrics(tmp_path)[-1]
+    for key in ("diag/rl/grad_q", "diag/rl/grad_phi", "diag/demo/drift"):
+        assert math.isfinite(float(row[key])), key
+    summary = run_recipe("sac_shaping.py", tmp_path, *tiny, "diagnostics=true", "skip_done=true")
+    assert summary["env_steps"] == 400 and len(read_metrics(tmp_path)) == 2  # not run again
 
 
 def test_recipe_rejects_an_unknown_task(tmp_path):

@@ -9,6 +9,8 @@ seed: 0
 device: auto
 threads: auto            # torch threads per process; auto = 1 (small networks: faster on a shared machine, see README)
 progress: true
+skip_done: false         # true: a run folder that already has summary.json is not rerun (harness resume)
+diagnostics: false       # true: log ∇Q̃, ∇Φ at the actor's deterministic action and the drift from the demos (diag/* in metrics.csv)
 resume: false            # true: continue the run in hydra.run.dir from its latest checkpoint (same command)
 overwrite: false         # true: delete the run in hydra.run.dir (checkpoints, metrics, summary) and start over
 deterministic: false     # true: torch.use_deterministic_algorithms (CUDA); CPU runs repeat exactly without it

@@ -13,6 +13,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import LossModule
 
 
@@ -27,7 +28,7 @@ def _critic_and_potential(loss: LossModule):
 def _grad_stats(loss: LossModule, actor: TensorDictModuleBase, states: TensorDictBase,
                 demo_actions: torch.Tensor | None = None) -> dict[str, float]:
     critic, potential, scale = _critic_and_potential(loss)
-    with torch.no_grad():
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):  # SAC: its mode
         action = actor(states.select("observation").clone()).get("action")
     action = action.detach().requires_grad_(True)
     td = states.select("observation").clone().set("action", action)
@@ -65,7 +66,9 @@ def actor_diagnostics(
     Args:
         loss: a TD3/SAC loss, shaped (:class:`PotentialShapingLoss`) or stock; its
             first critic copy is used.
-        actor: the deterministic policy (``"observation"`` → ``"action"``).
+        actor: the policy (``"observation"`` → ``"action"``); a stochastic (SAC) actor
+            is read at its deterministic action (TorchRL's ``DETERMINISTIC``
+            exploration type), as the evaluation reads it.
         rl_states: a batch of replay-buffer states (``"observation"``).
         demos: demonstration pairs (``"observation"``, ``"action"``), or ``None``.
 

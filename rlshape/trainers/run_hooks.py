@@ -85,13 +85,14 @@ def register_hooks(trainer: Any, cfg: Any, *, task: Any, nets: Networks, parts: 
 
     def extra_columns(step: int) -> dict:
         if algo == "sac":
-            return {"alpha": loss.log_alpha.exp().item(), "potential_scale": schedule(step)}
-        row = {"potential_scale": schedule(step),
-               "potential_k": float(potential.scale) if potential is not None else 0.0}
+            row = {"alpha": loss.log_alpha.exp().item(), "potential_scale": schedule(step)}
+        else:
+            row = {"potential_scale": schedule(step),
+                   "potential_k": float(potential.scale) if potential is not None else 0.0}
         if isinstance(acting, ProposalPolicy):  # share of states where π_ref's action won
             row["proposal/reference_share"] = round(acting.reference_share, 4)
             acting.reset_share()
-        if cfg.diagnostics and len(replay) > 0:  # ∇Q̃ vs ∇Φ at π(s), drift from the demos
+        if cfg.get("diagnostics", False) and len(replay) > 0:  # ∇Q̃ vs ∇Φ at π(s), drift
             diag = actor_diagnostics(loss, actor, replay.buffer.sample(), diag_demos)
             row.update({f"diag/{k}": round(v, 5) for k, v in diag.items()})
         return row
