@@ -9,7 +9,10 @@ TorchRL no longer has one (the pin is ``torchrl<0.15``):
 
 * losses: the priority weight and loss reduction of ``LossModule``, the cached
   vmapped critic calls of ``TD3Loss`` / ``SACLoss`` (:data:`VMAPPED_CRITIC_CALLS`)
-  and the two construction steps a subclass hooks into (``_make_vmap``, ``_set_in_keys``; see :class:`LossHooks`);
+  and the two construction steps a subclass hooks into (``_make_vmap``,
+  ``_set_in_keys``; see :class:`LossHooks`);
+* target updates: the source and target names of TorchRL's ``TargetNetUpdater``
+  (:func:`target_pairs`, for :class:`rlshape.optim.SoftUpdate`);
 * modules: ``MLP``'s output reshape flag and ``TanhModule``'s bounds (the fused
   actor evaluates ``TanhModule``'s map itself: :func:`tanh_squash`);
 * parameters: a ``TensorDictParams``' own parameter and buffer dicts;

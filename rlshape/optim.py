@@ -82,29 +82,27 @@ class SoftUpdate(_TorchRLSoftUpdate):
     def step(self) -> None:
         if not self.initialized:
             return super().step()  # TorchRL's error
-        for _, target in target_pairs(self):  # as TorchRL's step: the loss's bookkeeping
-            getattr(self.loss_module, target)
-        leaves = self._leaves()
+        # the containers read off the loss (TorchRL's step reads the targets so too:
+        # LossModule's bookkeeping of which targets are updated)
+        owners = [getattr(self.loss_module, name) for pair in target_pairs(self) for name in pair]
+        leaves = self._leaves(owners)
         if leaves is None:
             return super().step()
         with torch.no_grad():
             torch._foreach_lerp_(leaves[0], leaves[1], 1 - self.eps)
 
-    def _owners(self) -> list:
-        return [getattr(self.loss_module, name) for pair in target_pairs(self) for name in pair]
-
-    def _leaves(self) -> tuple[list, list] | None:
-        """``(target tensors, source tensors)``, paired by key, or ``None``."""
+    def _leaves(self, owners: list) -> tuple[list, list] | None:
+        """``(target tensors, source tensors)``, paired by key, or ``None``;
+        ``owners``: the loss's source and target containers, in pair order."""
         try:  # the loss's TensorDictParams: their own dicts show a replaced tensor
-            key = [tuple(map(id, d.values())) for o in self._owners() for d in own_tensor_dicts(o)]
+            key = [tuple(map(id, d.values())) for o in owners for d in own_tensor_dicts(o)]
         except AttributeError:  # other containers: TorchRL's step
             return None
         cache = self.__dict__.get("_leaf_cache")
         if cache is not None and cache[0] == key:
             return cache[1]
         leaves: tuple[list, list] | None = ([], [])
-        for source, target in target_pairs(self):
-            src, tgt = getattr(self.loss_module, source), getattr(self.loss_module, target)
+        for src, tgt in zip(owners[::2], owners[1::2]):
             if set(src.keys(True, True)) != set(tgt.keys(True, True)):
                 leaves = None
                 break

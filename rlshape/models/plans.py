@@ -9,7 +9,7 @@ plans and TorchRL's ``TanhModule`` into a deterministic actor. :func:`probe_crit
 checks a plan against the module it was read from; anything a plan cannot read
 (``None``) or misreads (probe fails) keeps TorchRL's own code. :class:`PlainParams`
 hands a plan the current tensors of a module without a TensorDict lookup per key
-(the acting path: one state per call).
+(the update and the acting path), and :class:`CopiesOf` some of its stacked copies.
 """
 from __future__ import annotations
 
@@ -170,7 +170,8 @@ class PlainParams:
     A key is resolved once to its owner's own parameter / buffer dict; each
     :meth:`get` reads that dict, so in-place updates, ``load_state_dict`` and a
     replaced parameter are all seen. Nested TensorDict lookups cost more than the
-    layers at one state per call, which is why the acting path uses this.
+    layers at one state per call, and about as much as a small layer in an update,
+    which is why the acting path and the fused update use this.
     """
 
     def __init__(self, root: nn.Module, prefix: tuple = ()) -> None:

@@ -189,16 +189,12 @@ class FusedTD3:
             raise ValueError("action_values needs the fused TD3 update (fused=True and an "
                              "MLP actor and critic)")
         _, critic, prefix = plan
-        params = self._plain_critic_params(prefix)
+        params = self._plain("qvalue_network_params", prefix)
         n = len(actions)  # all candidates in one batched call: [n, *B]
         action = torch.stack(actions)
         states = tensordict.expand(n, *tensordict.batch_size)
         values = self._total_q(critic, params, states, action, None).transpose(0, 1)
         return values if copies else values.min(1)[0]
-
-    def _plain_critic_params(self, prefix: tuple) -> PlainParams | TensorDictBase:
-        """The online critics' current parameters (acting path and critic loss)."""
-        return self._plain("qvalue_network_params", prefix)
 
     def _plain(self, name: str, prefix: tuple = ()) -> PlainParams | TensorDictBase:
         """The loss's parameters ``name`` (e.g. ``"target_qvalue_network_params"``)

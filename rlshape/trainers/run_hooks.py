@@ -92,7 +92,7 @@ def register_hooks(trainer: Any, cfg: Any, *, task: Any, nets: Networks, parts: 
         if isinstance(acting, ProposalPolicy):  # share of states where π_ref's action won
             row["proposal/reference_share"] = round(acting.reference_share, 4)
             acting.reset_share()
-        if cfg.get("diagnostics", False) and len(replay) > 0:  # ∇Q̃ vs ∇Φ at π(s), drift
+        if cfg.diagnostics and len(replay) > 0:  # ∇Q̃ vs ∇Φ at π(s), drift from the demos
             diag = actor_diagnostics(loss, actor, replay.buffer.sample(), diag_demos)
             row.update({f"diag/{k}": round(v, 5) for k, v in diag.items()})
         return row
