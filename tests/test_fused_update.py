@@ -466,7 +466,7 @@ def test_fused_update_with_normalised_observations_matches_torchrl(kind, layer_n
 
 
 @pytest.mark.parametrize("layer_norm", [False, True], ids=["mlp", "layernorm"])
-@pytest.mark.parametrize("rows", [1, 3, 8, 9], ids=lambda n: f"{n}rows")
+@pytest.mark.parametrize("rows", [1, 3, 64, 65], ids=lambda n: f"{n}rows")
 def test_small_batches_run_row_major_and_match_torchrl(rows, layer_norm):
     """Up to ROWS_MAX rows a plan runs x·Wᵀ + b (the acting path's layout), above
     it W·x + b: both give TorchRL's losses and gradients, Standardized and
@@ -476,7 +476,7 @@ def test_small_batches_run_row_major_and_match_torchrl(rows, layer_norm):
     from rlshape.models import make_critic, make_td3_actor
     from rlshape.models.plans import ROWS_MAX
 
-    assert ROWS_MAX == 8  # the parametrisation straddles it
+    assert ROWS_MAX == 64  # the parametrisation straddles it
     spec = Bounded(-torch.ones(ACT), torch.ones(ACT), (ACT,))
     stats = (torch.tensor([0.5, -1.0, 2.0]), torch.tensor([0.1, 2.0, 0.01]))
     torch.manual_seed(1)

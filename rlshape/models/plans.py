@@ -27,11 +27,12 @@ from rlshape.models.networks import Standardized
 __all__ = ["MLPPlan", "ActorPlan", "CopiesOf", "PlainParams", "module_names", "probe_critic",
            "tensordict_of"]
 
-#: up to this many rows per call an MLP plan runs row-major (``x·Wᵀ + b``): at one
-#: or two states the features-first ``W·x`` products were 2-4x slower on CPU
-#: (measured: 256x256 layer, 2 copies, 2 rows: 84 vs 38 µs); from 16 rows on the two
-#: layouts cost the same, and features-first keeps the weight gradients in place
-ROWS_MAX = 8
+#: up to this many rows per call an MLP plan runs row-major (``x·Wᵀ + b``), above it
+#: features-first (``W·x + b``, whose weight gradient comes out in the parameter's
+#: own layout). Measured on CPU, one thread, 256x256 layer, 2 stacked copies: at 10
+#: rows (the acting path of 10 batched envs) row-major took 88 µs against 365 µs, at
+#: 40 rows 151 against 166, at 256 rows 910 against 827
+ROWS_MAX = 64
 
 _ACTIVATIONS = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU, nn.Identity)
 
