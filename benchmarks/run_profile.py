@@ -17,10 +17,16 @@ twice), into:
 * ``other``: the rest (collector bookkeeping, hooks, logging).
 
 Beside that it prints a floor: the raw ``gymnasium`` env's time for the same number of
-steps (random actions, measured here) plus the updates' matmul FLOPs
-(``torch.utils.flop_counter`` on one update) at the GEMM rate measured here on the
-critic's layer shape. The run's wall time excludes the demo and potential fits and the
-BC pre-training at the Trainer's setup (reported beside it as ``bc_pretraining_s``).
+steps (random actions) plus the updates' matmul FLOPs (``torch.utils.flop_counter`` on
+one update) at the GEMM rate on the critic's layer shape. Both rates are measured
+during the run, in equal chunks just before each evaluation (on a separate env of the
+same task, with its own random streams, so the run itself is unchanged), so that the
+run and its floor see the same machine: on a shared host the speed drifts by tens of
+percent within minutes, and a floor taken once after the run could divide a slow run
+by a fast floor, or the reverse. The chunks' time is left out of the run's wall time;
+each chunk's rates are in the JSON (``floor.chunks``). The run's wall time excludes the
+demo and potential fits and the BC pre-training at the Trainer's setup (reported beside
+it as ``bc_pretraining_s``).
 
     python benchmarks/run_profile.py                       # PickAndPlace, 16k steps
     python benchmarks/run_profile.py --env reach2d --steps 4000 -- td3.proposal=none
@@ -88,34 +94,101 @@ def compose(env: str, steps: int, extra: list[str]):
             "logger.backends=csv", "overwrite=true", *rename_overrides(extra)])
 
 
-def raw_env_seconds(env: Any, steps: int) -> tuple[float, str]:
-    """Seconds for ``steps`` random-action steps of the gymnasium env under the
-    TorchRL wrapper (resets included), or of the TorchRL env where there is none.
-    Under a vector env (``env.num_envs > 1``) it is one of its copies, stepped alone:
-    the floor is the physics of every step, not what batching saves."""
+def raw_gym_env(env: Any) -> Any | None:
+    """The gymnasium env under a TorchRL env's wrappers (one copy of a vector env),
+    or ``None`` where there is none."""
     base = env
     while hasattr(base, "base_env"):
         base = base.base_env
     raw = getattr(base, "_env", None)
     raw = getattr(raw, "envs", [raw])[0]  # gymnasium's SyncVectorEnv holds its copies
-    if raw is None or not hasattr(raw, "step"):
-        td = env.reset()
+    return raw if raw is not None and hasattr(raw, "step") else None
+
+
+class FloorProbe:
+    """The floor's two rates, measured in chunks spread over the run.
+
+    Each :meth:`chunk` steps ``env_steps`` random actions of ``env`` (a raw env of the
+    probe's own, not the run's) and times the critic's layer product
+    ``[width, width] @ [width, rows]`` for ``gemm_s`` seconds, on operands drawn
+    once from a private generator (the run's torch random stream is not read).
+    :attr:`spent` is the seconds the chunks took.
+    """
+
+    def __init__(self, env: Any, env_steps: int, width: int, rows: int,
+                 gemm_s: float = 0.25) -> None:
+        self.env, self.env_steps, self.gemm_s = env, int(env_steps), float(gemm_s)
+        self.raw = raw_gym_env(env)
+        g = torch.Generator().manual_seed(0)
+        self.a = torch.randn(width, width, generator=g)
+        self.b = torch.randn(width, rows, generator=g)
+        self.flop = 2.0 * width * width * rows
+        self.chunks: list[dict] = []
+        self.spent = 0.0
+        self._td = None
+        if self.raw is not None:
+            self.raw.reset(seed=0)
+            self.raw.action_space.seed(0)
+
+    @property
+    def name(self) -> str:
+        if self.raw is not None:
+            return type(self.raw.unwrapped).__name__
+        base = self.env
+        while hasattr(base, "base_env"):
+            base = base.base_env
+        return f"{type(base).__name__} (no gymnasium env inside)"
+
+    def chunk(self) -> None:
         start = time.perf_counter()
-        for _ in range(steps):
-            td = env.rand_step(td)
-            if bool(td["next", "done"].any()):
-                td = env.reset()
-            else:
-                td = td["next"]
-        return time.perf_counter() - start, f"{type(base).__name__} (no gymnasium env inside)"
-    raw.reset(seed=0)
-    space = raw.action_space
-    start = time.perf_counter()
-    for _ in range(steps):
-        _, _, terminated, truncated, _ = raw.step(space.sample())
-        if terminated or truncated:
-            raw.reset()
-    return time.perf_counter() - start, type(raw.unwrapped).__name__
+        if self.raw is not None:
+            space = self.raw.action_space
+            for _ in range(self.env_steps):
+                _, _, terminated, truncated, _ = self.raw.step(space.sample())
+                if terminated or truncated:
+                    self.raw.reset()
+        else:  # no gymnasium env inside: the TorchRL env itself, random actions
+            with torch.random.fork_rng():  # its random actions: not from the run's stream
+                torch.manual_seed(len(self.chunks))
+                td = self.env.reset() if self._td is None else self._td
+                for _ in range(self.env_steps):
+                    td = self.env.rand_step(td)
+                    td = self.env.reset() if bool(td["next", "done"].any()) else td["next"]
+            self._td = td
+        env_s = time.perf_counter() - start
+        for _ in range(5):
+            self.a @ self.b
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < self.gemm_s:
+            self.a @ self.b
+            n += 1
+        gemm = self.flop * n / (time.perf_counter() - t0)
+        self.chunks.append({"env_steps": self.env_steps, "env_s": round(env_s, 3),
+                            "gemm_gflops": round(gemm / 1e9, 2)})
+        self.spent += time.perf_counter() - start
+
+    def raw_env_seconds(self, steps: int) -> float:
+        """The raw env's seconds for ``steps`` steps at the chunks' mean rate."""
+        measured = sum(c["env_steps"] for c in self.chunks)
+        return steps * sum(c["env_s"] for c in self.chunks) / measured
+
+    def gemm_rate(self) -> float:
+        """FLOP/s of the layer product: the mean over the chunks."""
+        return 1e9 * sum(c["gemm_gflops"] for c in self.chunks) / len(self.chunks)
+
+
+def make_probe(cfg: Any, steps: int) -> FloorProbe:
+    """A :class:`FloorProbe` on a fresh single env of ``cfg``'s task, its chunks sized
+    so that they add up to ``steps`` env steps over the run's evaluations."""
+    from rlshape.envs import make_env
+
+    evaluations = steps // int(cfg.env.eval_every) + 1  # at 0, every, 2·every, …, the end
+    if steps % int(cfg.env.eval_every):
+        evaluations += 1
+    with torch.random.fork_rng():  # building the env reads nothing of the run's stream
+        env = make_env(cfg.env.name, **dict(cfg.env.kwargs))
+    return FloorProbe(env, -(-steps // evaluations), int(max(cfg.td3.hidden)),
+                      int(cfg.td3.batch_size))
 
 
 def update_flops(run, batch) -> float:
@@ -130,18 +203,6 @@ def update_flops(run, batch) -> float:
         for _ in range(n):
             stepper.step(run.trainer, batch)
     return float(counter.get_total_flops()) / n
-
-
-def gemm_rate(width: int, batch: int, seconds: float = 1.0) -> float:
-    """FLOP/s of ``[width, width] @ [width, batch]`` (the critic's hidden layers)."""
-    a, b = torch.randn(width, width), torch.randn(width, batch)
-    for _ in range(20):
-        a @ b
-    n, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        a @ b
-        n += 1
-    return 2.0 * width * width * batch * n / (time.perf_counter() - start)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -180,20 +241,28 @@ def main(argv: list[str] | None = None) -> dict:
     run.replay.sample_critic = timers.wrap("replay sample", run.replay.sample_critic)
     stepper = run.trainer.optimization_stepper
     stepper.step = timers.wrap("updates", stepper.step)
-    run.evaluation.evaluate = timers.wrap("evaluation", run.evaluation.evaluate)
+    evaluate = timers.wrap("evaluation", run.evaluation.evaluate)
+    probe = make_probe(cfg, args.steps)
+
+    def probe_then_evaluate(*a, **k):  # a floor chunk before each evaluation
+        probe.chunk()
+        return evaluate(*a, **k)
+
+    run.evaluation.evaluate = probe_then_evaluate
     start = time.perf_counter()
     summary = run.train()
-    wall = time.perf_counter() - start
+    wall = time.perf_counter() - start - probe.spent
     parts, calls = dict(timers.seconds), dict(timers.calls)
     bc_s = parts.pop("bc pretraining", 0.0)
     wall -= bc_s
     parts["other"] = wall - sum(parts.values())
     updates = int(summary["updates"])
     batch = run.replay.sample_critic()
+    if int(batch.shape[0]) != probe.b.shape[1]:
+        raise RuntimeError(f"the critic batch has {batch.shape[0]} rows, the GEMM probe "
+                           f"timed {probe.b.shape[1]} (td3.batch_size)")
     flops = update_flops(run, batch)
-    width = int(max(cfg.td3.hidden))
-    rate = gemm_rate(width, int(batch.shape[0]))
-    raw_s, raw_name = raw_env_seconds(env, args.steps)
+    rate, raw_s, raw_name = probe.gemm_rate(), probe.raw_env_seconds(args.steps), probe.name
     floor = raw_s + updates * flops / rate
     result = {
         "command": "python benchmarks/run_profile.py " + " ".join(sys.argv[1:] if argv is None else argv)
@@ -204,7 +273,8 @@ def main(argv: list[str] | None = None) -> dict:
         "calls": calls,
         "floor": {"raw_env": raw_name, "raw_env_s": round(raw_s, 1),
                   "update_gflop": round(flops / 1e9, 3), "gemm_gflops": round(rate / 1e9, 2),
-                  "updates_s": round(updates * flops / rate, 1), "total_s": round(floor, 1)},
+                  "updates_s": round(updates * flops / rate, 1), "total_s": round(floor, 1),
+                  "chunks": probe.chunks, "probe_s": round(probe.spent, 1)},
         "wall_over_floor": round(wall / floor, 2),
         "final_eval_success": summary["final_eval_success"],
         "load_average": os.getloadavg()[0], "torch_threads": torch.get_num_threads(),

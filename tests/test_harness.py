@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
@@ -294,3 +295,25 @@ def test_run_profile_timers_are_exclusive_and_absorb_bc_and_evaluation(monkeypat
     update()  # reads 8 .. 11: 3 s, of which the policy call inside took 1
     assert dict(timers.seconds) == {"bc pretraining": 7.0, "updates": 2.0, "policy": 1.0}
     assert timers.calls["policy"] == 4 and timers.calls["bc pretraining"] == 1
+
+
+def test_run_profile_floor_probe_reads_no_run_randomness_and_scales_its_chunks():
+    """The floor's chunks run on an env of their own without touching torch's random
+    stream (the profiled run stays the run it would be), and the raw env's seconds
+    for the run's steps are its measured seconds scaled by steps."""
+    from rlshape.envs import make_env
+
+    run_profile = load("run_profile")
+    probe = run_profile.FloorProbe(make_env("reach2d"), env_steps=30, width=8, rows=4,
+                                   gemm_s=0.01)
+    torch.manual_seed(3)
+    expected = torch.rand(5)
+    torch.manual_seed(3)
+    probe.chunk()
+    probe.chunk()
+    assert torch.equal(torch.rand(5), expected)
+    assert [c["env_steps"] for c in probe.chunks] == [30, 30]
+    seconds = sum(c["env_s"] for c in probe.chunks)
+    assert probe.raw_env_seconds(600) == pytest.approx(10 * seconds)
+    assert probe.gemm_rate() > 0 and probe.spent >= seconds
+    assert "no gymnasium env inside" in probe.name  # Reach-2D is TorchRL-native
