@@ -179,7 +179,9 @@ class FloorProbe:
 
 def make_probe(cfg: Any, steps: int) -> FloorProbe:
     """A :class:`FloorProbe` on a fresh single env of ``cfg``'s task, its chunks sized
-    so that they add up to ``steps`` env steps over the run's evaluations."""
+    so that they add up to ``steps`` env steps over the run's evaluations. One env,
+    also where the run steps ``env.num_envs`` copies together: the floor is the
+    physics of every step, not what batching saves."""
     from rlshape.envs import make_env
 
     evaluations = steps // int(cfg.env.eval_every) + 1  # at 0, every, 2·every, …, the end
