@@ -94,13 +94,17 @@ def compose(env: str, steps: int, extra: list[str]):
             "logger.backends=csv", "overwrite=true", *rename_overrides(extra)])
 
 
+def innermost_env(env: Any) -> Any:
+    """The TorchRL env under ``env``'s transforms (``env`` itself when it has none)."""
+    while hasattr(env, "base_env"):
+        env = env.base_env
+    return env
+
+
 def raw_gym_env(env: Any) -> Any | None:
     """The gymnasium env under a TorchRL env's wrappers (one copy of a vector env),
     or ``None`` where there is none."""
-    base = env
-    while hasattr(base, "base_env"):
-        base = base.base_env
-    raw = getattr(base, "_env", None)
+    raw = getattr(innermost_env(env), "_env", None)
     raw = getattr(raw, "envs", [raw])[0]  # gymnasium's SyncVectorEnv holds its copies
     return raw if raw is not None and hasattr(raw, "step") else None
 
@@ -134,10 +138,7 @@ class FloorProbe:
     def name(self) -> str:
         if self.raw is not None:
             return type(self.raw.unwrapped).__name__
-        base = self.env
-        while hasattr(base, "base_env"):
-            base = base.base_env
-        return f"{type(base).__name__} (no gymnasium env inside)"
+        return f"{type(innermost_env(self.env)).__name__} (no gymnasium env inside)"
 
     def chunk(self) -> None:
         start = time.perf_counter()
@@ -163,8 +164,7 @@ class FloorProbe:
             self.a @ self.b
             n += 1
         gemm = self.flop * n / (time.perf_counter() - t0)
-        self.chunks.append({"env_steps": self.env_steps, "env_s": round(env_s, 3),
-                            "gemm_gflops": round(gemm / 1e9, 2)})
+        self.chunks.append({"env_steps": self.env_steps, "env_s": env_s, "gemm_gflops": gemm / 1e9})
         self.spent += time.perf_counter() - start
 
     def raw_env_seconds(self, steps: int) -> float:
@@ -226,9 +226,7 @@ def main(argv: list[str] | None = None) -> dict:
     run = make_shaping_trainer(cfg, tempfile.mkdtemp(prefix="run_profile_"))
     timers = ExclusiveTimers()
     env = run.env
-    base = env
-    while hasattr(base, "base_env"):
-        base = base.base_env
+    base = innermost_env(env)
     base._step = timers.wrap("env step", base._step)
     if base is not env:  # TorchRL's transforms around the base env (their own time)
         env._step = timers.wrap("env transforms", env._step)
@@ -276,7 +274,9 @@ def main(argv: list[str] | None = None) -> dict:
         "floor": {"raw_env": raw_name, "raw_env_s": round(raw_s, 1),
                   "update_gflop": round(flops / 1e9, 3), "gemm_gflops": round(rate / 1e9, 2),
                   "updates_s": round(updates * flops / rate, 1), "total_s": round(floor, 1),
-                  "chunks": probe.chunks, "probe_s": round(probe.spent, 1)},
+                  "chunks": [{"env_steps": c["env_steps"], "env_s": round(c["env_s"], 3),
+                              "gemm_gflops": round(c["gemm_gflops"], 2)} for c in probe.chunks],
+                  "probe_s": round(probe.spent, 1)},
         "wall_over_floor": round(wall / floor, 2),
         "final_eval_success": summary["final_eval_success"],
         "load_average": os.getloadavg()[0], "torch_threads": torch.get_num_threads(),
