@@ -17,14 +17,18 @@ twice), into:
 * ``other``: the rest (collector bookkeeping, hooks, logging).
 
 Beside that it prints a floor: the raw ``gymnasium`` env's time for the same number of
-steps (random actions) plus the updates' matmul FLOPs (``torch.utils.flop_counter`` on
+steps (random actions; the task's simulator package's own code, e.g. Fetch with
+gymnasium-robotics' own observations, ``fast_obs=False``) plus the updates' matmul FLOPs (``torch.utils.flop_counter`` on
 one update) at the GEMM rate on the critic's layer shape. Both rates are measured
 during the run, in equal chunks just before each evaluation (on a separate env of the
 same task, with its own random streams, so the run itself is unchanged), so that the
 run and its floor see the same machine: on a shared host the speed drifts by tens of
 percent within minutes, and a floor taken once after the run could divide a slow run
 by a fast floor, or the reverse. The chunks' time is left out of the run's wall time;
-each chunk's rates are in the JSON (``floor.chunks``). The run's wall time excludes the
+each chunk's rates are in the JSON (``floor.chunks``). Where rlshape's env differs from
+the package's own (Fetch: its joint-address cache), the chunks also time the gymnasium
+env inside rlshape's env, and the JSON gives the ratio against that floor too
+(``wall_over_floor_rlshape_env``). The run's wall time excludes the
 demo and potential fits and the BC pre-training at the Trainer's setup (reported beside
 it as ``bc_pretraining_s``).
 
@@ -109,20 +113,26 @@ def raw_gym_env(env: Any) -> Any | None:
     return raw if raw is not None and hasattr(raw, "step") else None
 
 
+#: keyword arguments of a task's env that run its simulator package's own code
+STOCK_ENV_KWARGS = {"fetch-pick-place": {"fast_obs": False}}
+
+
 class FloorProbe:
     """The floor's two rates, measured in chunks spread over the run.
 
     Each :meth:`chunk` steps ``env_steps`` random actions of ``env`` (a raw env of the
-    probe's own, not the run's) and times the critic's layer product
+    probe's own, not the run's; also of ``own``, rlshape's env of the task, where it
+    differs) and times the critic's layer product
     ``[width, width] @ [width, rows]`` for ``gemm_s`` seconds, on operands drawn
     once from a private generator (the run's torch random stream is not read).
     :attr:`spent` is the seconds the chunks took.
     """
 
     def __init__(self, env: Any, env_steps: int, width: int, rows: int,
-                 gemm_s: float = 0.25) -> None:
+                 gemm_s: float = 0.25, own: Any | None = None) -> None:
         self.env, self.env_steps, self.gemm_s = env, int(env_steps), float(gemm_s)
         self.raw = raw_gym_env(env)
+        self.own = None if own is None else raw_gym_env(own)
         g = torch.Generator().manual_seed(0)
         self.a = torch.randn(width, width, generator=g)
         self.b = torch.randn(width, rows, generator=g)
@@ -130,9 +140,10 @@ class FloorProbe:
         self.chunks: list[dict] = []
         self.spent = 0.0
         self._td = None
-        if self.raw is not None:
-            self.raw.reset(seed=0)
-            self.raw.action_space.seed(0)
+        for raw in (self.raw, self.own):
+            if raw is not None:
+                raw.reset(seed=0)
+                raw.action_space.seed(0)
 
     @property
     def name(self) -> str:
@@ -140,14 +151,20 @@ class FloorProbe:
             return type(self.raw.unwrapped).__name__
         return f"{type(innermost_env(self.env)).__name__} (no gymnasium env inside)"
 
+    def _step_raw(self, raw: Any) -> float:
+        start = time.perf_counter()
+        for _ in range(self.env_steps):
+            _, _, terminated, truncated, _ = raw.step(raw.action_space.sample())
+            if terminated or truncated:
+                raw.reset()
+        return time.perf_counter() - start
+
     def chunk(self) -> None:
         start = time.perf_counter()
+        own_s = None if self.own is None else self._step_raw(self.own)
+        env_start = time.perf_counter()
         if self.raw is not None:
-            space = self.raw.action_space
-            for _ in range(self.env_steps):
-                _, _, terminated, truncated, _ = self.raw.step(space.sample())
-                if terminated or truncated:
-                    self.raw.reset()
+            self._step_raw(self.raw)
         else:  # no gymnasium env inside: the TorchRL env itself, random actions
             with torch.random.fork_rng():  # its random actions: not from the run's stream
                 torch.manual_seed(len(self.chunks))
@@ -156,7 +173,7 @@ class FloorProbe:
                     td = self.env.rand_step(td)
                     td = self.env.reset() if bool(td["next", "done"].any()) else td["next"]
             self._td = td
-        env_s = time.perf_counter() - start
+        env_s = time.perf_counter() - env_start
         for _ in range(5):
             self.a @ self.b
         n, t0 = 0, time.perf_counter()
@@ -164,13 +181,15 @@ class FloorProbe:
             self.a @ self.b
             n += 1
         gemm = self.flop * n / (time.perf_counter() - t0)
-        self.chunks.append({"env_steps": self.env_steps, "env_s": env_s, "gemm_gflops": gemm / 1e9})
+        self.chunks.append({"env_steps": self.env_steps, "env_s": env_s, "gemm_gflops": gemm / 1e9,
+                            **({} if own_s is None else {"rlshape_env_s": own_s})})
         self.spent += time.perf_counter() - start
 
-    def raw_env_seconds(self, steps: int) -> float:
-        """The raw env's seconds for ``steps`` steps at the chunks' mean rate."""
+    def raw_env_seconds(self, steps: int, key: str = "env_s") -> float:
+        """The raw env's seconds for ``steps`` steps at the chunks' mean rate
+        (``key="rlshape_env_s"``: the gymnasium env inside rlshape's env)."""
         measured = sum(c["env_steps"] for c in self.chunks)
-        return steps * sum(c["env_s"] for c in self.chunks) / measured
+        return steps * sum(c[key] for c in self.chunks) / measured
 
     def gemm_rate(self) -> float:
         """FLOP/s of the layer product: the mean over the chunks."""
@@ -187,10 +206,12 @@ def make_probe(cfg: Any, steps: int) -> FloorProbe:
     evaluations = steps // int(cfg.env.eval_every) + 1  # at 0, every, 2·every, …, the end
     if steps % int(cfg.env.eval_every):
         evaluations += 1
+    kwargs, stock = dict(cfg.env.kwargs), STOCK_ENV_KWARGS.get(cfg.env.name)
     with torch.random.fork_rng():  # building the env reads nothing of the run's stream
-        env = make_env(cfg.env.name, **dict(cfg.env.kwargs))
+        env = make_env(cfg.env.name, **kwargs, **(stock or {}))
+        own = None if stock is None else make_env(cfg.env.name, **kwargs)
     return FloorProbe(env, -(-steps // evaluations), int(max(cfg.td3.hidden)),
-                      int(cfg.td3.batch_size))
+                      int(cfg.td3.batch_size), own=own)
 
 
 def update_flops(run, batch) -> float:
@@ -274,10 +295,13 @@ def main(argv: list[str] | None = None) -> dict:
         "floor": {"raw_env": raw_name, "raw_env_s": round(raw_s, 1),
                   "update_gflop": round(flops / 1e9, 3), "gemm_gflops": round(rate / 1e9, 2),
                   "updates_s": round(updates * flops / rate, 1), "total_s": round(floor, 1),
-                  "chunks": [{"env_steps": c["env_steps"], "env_s": round(c["env_s"], 3),
-                              "gemm_gflops": round(c["gemm_gflops"], 2)} for c in probe.chunks],
+                  "chunks": [{k: round(v, 3) for k, v in c.items()} for c in probe.chunks],
                   "probe_s": round(probe.spent, 1)},
         "wall_over_floor": round(wall / floor, 2),
+        **({} if probe.own is None else {
+            "raw_env_rlshape_s": round(probe.raw_env_seconds(args.steps, "rlshape_env_s"), 1),
+            "wall_over_floor_rlshape_env": round(
+                wall / (floor - raw_s + probe.raw_env_seconds(args.steps, "rlshape_env_s")), 2)}),
         "final_eval_success": summary["final_eval_success"],
         "load_average": os.getloadavg()[0], "torch_threads": torch.get_num_threads(),
     }

@@ -210,6 +210,42 @@ def test_fetch_goal_is_fixed_on_table():
     np.testing.assert_allclose(obs[-3:].numpy(), fetch.GOAL, rtol=1e-6)
 
 
+def test_fetch_joint_address_cache_gives_gymnasium_robotics_observations():
+    """The cached joint addresses give the package's own observation arrays, bit for
+    bit, over random steps and resets; other joint names go to its own function."""
+    pytest.importorskip("gymnasium_robotics")
+    from gymnasium_robotics.utils import mujoco_utils
+
+    from rlshape.envs import fetch
+
+    fast, stock = fetch.make(seed=3, num_envs=2), fetch.make(seed=3, num_envs=2, fast_obs=False)
+    base = fast.base_env._env.envs[0].unwrapped
+    assert isinstance(base._utils, fetch.JointAddressCache) and base._utils.cached
+    assert stock.base_env._env.envs[0].unwrapped._utils is mujoco_utils
+    names = base._model_names.joint_names
+    qpos, qvel = base._utils.robot_get_obs(base.model, base.data, names)
+    ref_qpos, ref_qvel = mujoco_utils.robot_get_obs(base.model, base.data, names)
+    assert qpos.dtype == ref_qpos.dtype and qpos.shape == ref_qpos.shape == (15,)
+    np.testing.assert_array_equal(qpos, ref_qpos)
+    np.testing.assert_array_equal(qvel, ref_qvel)
+    subset = list(names[:8])  # not the env's own list: the package's function runs
+    for mine, ref in zip(base._utils.robot_get_obs(base.model, base.data, subset),
+                         mujoco_utils.robot_get_obs(base.model, base.data, subset)):
+        np.testing.assert_array_equal(mine, ref)
+    assert base._utils.get_site_xpos is mujoco_utils.get_site_xpos  # the rest: theirs
+    g = torch.Generator().manual_seed(0)
+    td_fast, td_stock = fast.reset(), stock.reset()
+    for _ in range(120):  # three resets at the horizon of 40
+        action = torch.rand(2, 4, generator=g) * 2 - 1
+        td_fast = fast.step(td_fast.set("action", action))
+        td_stock = stock.step(td_stock.set("action", action.clone()))
+        assert torch.equal(td_fast["next", "observation"], td_stock["next", "observation"])
+        td_fast, td_stock = td_fast["next"], td_stock["next"]
+        if td_fast["done"].any():
+            td_fast, td_stock = fast.reset(), stock.reset()
+            assert torch.equal(td_fast["observation"], td_stock["observation"])
+
+
 def test_metaworld_obs_options_and_limits():
     pytest.importorskip("metaworld")
     from rlshape.envs import metaworld as mw

@@ -13,7 +13,10 @@ The thesis's 25-d state with a *fixed goal on the table*:
   angular velocity, gripper linear velocity, finger velocities); the goal is a
   constant, so it is not appended (pass ``append_goal=True`` for a 28-d one, goal last);
 * horizon 40 (``StepCounter``; the gym ``TimeLimit`` of 50 is never reached);
-* reward ``is_success − 1`` in {−1, 0}; ``("next", "is_success")`` bool.
+* reward ``is_success − 1`` in {−1, 0}; ``("next", "is_success")`` bool;
+* the robot's joint positions and velocities in the observation are read through
+  joint addresses resolved once (:class:`JointAddressCache`): the same values as
+  gymnasium-robotics' own code, about a fifth less time per step.
 
 The scripted expert (:func:`expert_action`) approaches above the object, descends,
 closes the fingers, then carries the object to the goal; its sub-optimal variant
@@ -22,8 +25,11 @@ moves at half speed and carries the object through a high waypoint
 """
 from __future__ import annotations
 
+from typing import Any, Sequence
+
 import gymnasium as gym
 import gymnasium_robotics
+import mujoco
 import numpy as np
 import torch
 
@@ -52,6 +58,48 @@ class FixedGoalWrapper(gym.Wrapper):
         return base._get_obs(), info
 
 
+class JointAddressCache:
+    """gymnasium-robotics' ``mujoco_utils`` for one Fetch env, with ``robot_get_obs``
+    reading the robot joints' qpos / qvel at addresses resolved once.
+
+    Why: gymnasium-robotics (1.4) looks up each of Fetch's 15 robot joints by name
+    with ``mj_name2id`` twice per observation (``get_joint_qpos`` and
+    ``get_joint_qvel``): about 270 µs of a 1.3 ms PickAndPlace step on a 2-core CPU.
+    The addresses are fixed by the model. Every robot joint of Fetch is a 1-dof hinge
+    or slide, so ``data.qpos[addresses]`` is the same array; where that does not
+    hold, or other joint names are passed, gymnasium-robotics' own function runs.
+    Every other attribute is gymnasium-robotics' own.
+
+    Install it with :meth:`install` (``make`` does, unless ``fast_obs=False``).
+    """
+
+    def __init__(self, utils: Any, model: Any, joint_names: Sequence[str]) -> None:
+        self.utils, self.joint_names = utils, joint_names
+        robot = [n for n in joint_names if n.startswith("robot")]
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot]
+        one_dof = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
+        self.cached = len(ids) > 1 and all(i >= 0 and model.jnt_type[i] in one_dof for i in ids)
+        self.qpos = np.array([model.jnt_qposadr[i] for i in ids], dtype=np.intp)
+        self.qvel = np.array([model.jnt_dofadr[i] for i in ids], dtype=np.intp)
+
+    @classmethod
+    def install(cls, env: gym.Env) -> None:
+        """Put the cache on ``env``'s Fetch base env (no-op where there is none)."""
+        base = env.unwrapped
+        utils, names = getattr(base, "_utils", None), getattr(base, "_model_names", None)
+        if utils is not None and names is not None and not isinstance(utils, cls):
+            base._utils = cls(utils, base.model, names.joint_names)
+
+    def robot_get_obs(self, model: Any, data: Any, joint_names: Sequence[str]):
+        """``(qpos, qvel)`` of the robot joints, as ``mujoco_utils.robot_get_obs``."""
+        if not self.cached or data.qpos is None or joint_names is not self.joint_names:
+            return self.utils.robot_get_obs(model, data, joint_names)
+        return data.qpos[self.qpos], data.qvel[self.qvel]
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.utils, name)
+
+
 def make(
     *,
     horizon: int = HORIZON,
@@ -60,17 +108,21 @@ def make(
     seed: int | None = None,
     device: torch.device | str = "cpu",
     num_envs: int = 1,
+    fast_obs: bool = True,
 ):
     """FetchPickAndPlace with a fixed on-table goal as a sparse TorchRL env.
 
     ``num_envs > 1``: that many copies stepped together, batch size ``[num_envs]``
     (:func:`~rlshape.envs.gym_utils.vector_env`); ``set_seed(s)`` seeds copy ``i``
-    with ``s + i``.
+    with ``s + i``. ``fast_obs=False``: gymnasium-robotics' own observation code
+    (same values, slower; see :class:`JointAddressCache`).
     """
     keys = ("observation", "desired_goal") if append_goal else "observation"
 
     def one() -> gym.Env:
         gym_env = FixedGoalWrapper(gym.make(ENV_ID, disable_env_checker=True), goal)
+        if fast_obs:
+            JointAddressCache.install(gym_env)
         return SelectObservation(gym_env, key=keys)
 
     return wrap_gym(vector_env(one, num_envs), horizon=horizon, success_info_key="is_success",
@@ -153,4 +205,5 @@ def expert_demos(
     return (demos, rate) if return_success_rate else demos
 
 
-__all__ = ["make", "expert_demos", "expert_action", "GOAL", "HORIZON", "OBS_DIM"]
+__all__ = ["make", "expert_demos", "expert_action", "JointAddressCache", "GOAL", "HORIZON",
+           "OBS_DIM"]
