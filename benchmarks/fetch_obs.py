@@ -8,7 +8,7 @@ Both envs are ``make_env("fetch-pick-place", num_envs=N)``; the second with
 ``fast_obs=False``. Each round steps both with the same random actions (one torch
 thread); the observations are compared at every step (they must be equal). Prints
 the per-round seconds and the ratio of the medians, and writes
-``benchmarks/results/fetch_obs/<name>.json``.
+``benchmarks/results/fetch_obs/<name>.{json,png}`` (or ``--out``).
 """
 from __future__ import annotations
 
@@ -75,7 +75,24 @@ def main(argv: list[str] | None = None) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / f"{args.name}.json").write_text(json.dumps(result, indent=1))
+    plot(result, out / f"{args.name}.png")
     return result
+
+
+def plot(result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(result["transitions_per_s"])
+    fig, ax = plt.subplots(figsize=(5, 2.6))
+    ax.barh(names, [result["transitions_per_s"][n] for n in names], color=["C0", "C7"])
+    ax.set_xlabel("env transitions / s (median round)")
+    ax.set_title(f"Fetch PickAndPlace, {result['num_envs']} envs: {result['speedup']}x", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -233,6 +233,16 @@ def test_fetch_joint_address_cache_gives_gymnasium_robotics_observations():
                          mujoco_utils.robot_get_obs(base.model, base.data, subset)):
         np.testing.assert_array_equal(mine, ref)
     assert base._utils.get_site_xpos is mujoco_utils.get_site_xpos  # the rest: theirs
+
+    class _NoRobotObs:  # the package's robot_get_obs must not run on the env's own names
+        def __getattr__(self, name):
+            if name == "robot_get_obs":
+                raise AssertionError("gymnasium-robotics' robot_get_obs ran")
+            return getattr(mujoco_utils, name)
+
+    base._utils.utils = _NoRobotObs()
+    base._get_obs()
+    base._utils.utils = mujoco_utils
     g = torch.Generator().manual_seed(0)
     td_fast, td_stock = fast.reset(), stock.reset()
     for _ in range(120):  # three resets at the horizon of 40
