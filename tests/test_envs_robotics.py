@@ -254,6 +254,9 @@ def test_fetch_joint_address_cache_gives_gymnasium_robotics_observations():
         if td_fast["done"].any():
             td_fast, td_stock = fast.reset(), stock.reset()
             assert torch.equal(td_fast["observation"], td_stock["observation"])
+    # the demos too (the recipes pass env.kwargs to expert_demos as well)
+    demos = [fetch.expert_demos(1, seed=1, fast_obs=f) for f in (True, False)]
+    assert torch.equal(demos[0]["observation"], demos[1]["observation"])
 
 
 def test_metaworld_obs_options_and_limits():

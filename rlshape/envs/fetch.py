@@ -181,16 +181,17 @@ def expert_demos(
     only_success: bool = True,
     return_success_rate: bool = False,
     progress=None,
+    fast_obs: bool = True,
 ):
     """Demonstrations of the scripted pick-and-place expert (:func:`expert_action`).
 
-    ``horizon``, ``goal`` and ``append_goal`` are those of :func:`make`.
+    ``horizon``, ``goal``, ``append_goal`` and ``fast_obs`` are those of :func:`make`.
 
     ``noise``/``obs_noise``: std of Gaussian noise on the actions / on the
     expert's inputs (thesis §5.3). ``progress``: optional callable invoked at
     the start of every attempted episode.
     """
-    env = make(horizon=horizon, goal=goal, append_goal=append_goal, seed=seed)
+    env = make(horizon=horizon, goal=goal, append_goal=append_goal, seed=seed, fast_obs=fast_obs)
     rng = np.random.default_rng(seed)
 
     policy = noisy_expert_policy(
