@@ -1,6 +1,7 @@
 """Robotics tasks (Fetch pick-and-place, pegs, MetaWorld) and their scripted experts."""
 from __future__ import annotations
 
+import copy
 import functools
 
 import numpy as np
@@ -233,6 +234,7 @@ def test_fetch_joint_address_cache_gives_gymnasium_robotics_observations():
                          mujoco_utils.robot_get_obs(base.model, base.data, subset)):
         np.testing.assert_array_equal(mine, ref)
     assert base._utils.get_site_xpos is mujoco_utils.get_site_xpos  # the rest: theirs
+    assert copy.copy(base._utils).cached  # no recursion through __getattr__
 
     class _NoRobotObs:  # the package's robot_get_obs must not run on the env's own names
         def __getattr__(self, name):

@@ -96,7 +96,9 @@ class JointAddressCache:
             return self.utils.robot_get_obs(model, data, joint_names)
         return data.qpos[self.qpos], data.qvel[self.qvel]
 
-    def __getattr__(self, name: str) -> Any:
+    def __getattr__(self, name: str) -> Any:  # only reached for names not set here
+        if name == "utils" or name.startswith("__"):  # copy/pickle of a bare instance
+            raise AttributeError(name)
         return getattr(self.utils, name)
 
 
