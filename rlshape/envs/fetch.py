@@ -71,6 +71,16 @@ class JointAddressCache:
     Every other attribute is gymnasium-robotics' own.
 
     Install it with :meth:`install` (``make`` does, unless ``fast_obs=False``).
+
+    Examples:
+        >>> env = gym.make(ENV_ID)
+        >>> JointAddressCache.install(env)
+        >>> base = env.unwrapped
+        >>> _ = env.reset(seed=0)
+        >>> qpos, qvel = base._utils.robot_get_obs(base.model, base.data,
+        ...                                        base._model_names.joint_names)
+        >>> qpos.shape, qvel.shape, base._utils.cached
+        ((15,), (15,), True)
     """
 
     def __init__(self, utils: Any, model: Any, joint_names: Sequence[str]) -> None:
