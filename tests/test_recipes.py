@@ -252,7 +252,10 @@ def test_default_recipe_keeps_and_improves_pickandplace(tmp_path):
     the committed 160k cell with the same config (``benchmarks/results/vec10``,
     ``shaping_nf_ref`` seed 0): success 1.0 0.6 0.0 0.8 0.6 1.0 1.0 1.0 0.9 0.7 0.9 at
     0–40k (0.90 over 24k–40k), return −25.6 (BC) → −11.1 at 40k; this test's command gave
-    the same numbers (282 s beside the CI run). With one env per step
+    the same numbers (282 s beside the CI run). Those numbers predate the row-major
+    acting of 10-env calls (other last bits); measured again later, the test gave 1.0 0.7
+    0.0 0.9 1.0 0.9 1.0 1.0 1.0 1.0 0.9 (0.96 over 24k–40k), −25.6 → −11.3 (234 s with
+    the Fetch smoke test). With one env per step
     (``env.num_envs=1``, ``benchmarks/results/flow64``): 0.9 0.8 0.1 0.5 0.8 1.0 1.0 1.0
     1.0 1.0 1.0, −26.4 (BC) → −9.9. A single 10-episode evaluation moves by 0.1–0.3
     between neighbours here, hence the mean. Under the thesis's TD3
