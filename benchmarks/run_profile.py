@@ -18,8 +18,9 @@ twice), into:
 
 Beside that it prints a floor: the raw ``gymnasium`` env's time for the same number of
 steps (random actions; the task's simulator package's own code, e.g. Fetch with
-gymnasium-robotics' own observations, ``fast_obs=False``) plus the updates' matmul FLOPs (``torch.utils.flop_counter`` on
-one update) at the GEMM rate on the critic's layer shape. Both rates are measured
+gymnasium-robotics' own observations, ``fast_obs=False``) plus the updates' matmul
+FLOPs (``torch.utils.flop_counter`` on one update) at the GEMM rate on the critic's
+layer shape. Both rates are measured
 during the run, in equal chunks just before each evaluation (on a separate env of the
 same task, with its own random streams, so the run itself is unchanged), so that the
 run and its floor see the same machine: on a shared host the speed drifts by tens of

@@ -317,3 +317,25 @@ def test_run_profile_floor_probe_reads_no_run_randomness_and_scales_its_chunks()
     assert probe.raw_env_seconds(600) == pytest.approx(10 * seconds)
     assert probe.gemm_rate() > 0 and probe.spent >= seconds
     assert "no gymnasium env inside" in probe.name  # Reach-2D is TorchRL-native
+
+
+def test_run_profile_floor_on_fetch_is_the_package_env_with_rlshape_env_beside_it():
+    """On Fetch the floor's raw env runs gymnasium-robotics' own observation code, and
+    each chunk also times the gymnasium env inside rlshape's env (the second ratio)."""
+    pytest.importorskip("gymnasium_robotics")
+    from gymnasium_robotics.utils import mujoco_utils
+
+    from rlshape.envs import fetch, make_env
+
+    run_profile = load("run_profile")
+    kwargs = run_profile.STOCK_ENV_KWARGS["fetch-pick-place"]
+    probe = run_profile.FloorProbe(make_env("fetch-pick-place", **kwargs), env_steps=20,
+                                   width=8, rows=4, gemm_s=0.01,
+                                   own=make_env("fetch-pick-place"))
+    assert probe.raw.unwrapped._utils is mujoco_utils
+    assert isinstance(probe.own.unwrapped._utils, fetch.JointAddressCache)
+    probe.chunk()
+    (chunk,) = probe.chunks
+    assert chunk["env_s"] > 0 and chunk["rlshape_env_s"] > 0
+    assert probe.raw_env_seconds(40, "rlshape_env_s") == pytest.approx(2 * chunk["rlshape_env_s"])
+    assert probe.spent >= chunk["env_s"] + chunk["rlshape_env_s"]
