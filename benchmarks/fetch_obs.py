@@ -55,8 +55,7 @@ def main(argv: list[str] | None = None) -> dict:
         actions = torch.rand(args.steps, *shape, generator=g) * 2 - 1
         obs = {}
         for name in (envs if r % 2 == 0 else reversed(list(envs))):
-            for env in envs.values():
-                env.set_seed(r)
+            envs[name].set_seed(r)
             s, obs[name] = step_seconds(envs[name], actions)
             seconds[name].append(s)
         if not all(torch.equal(a, b) for a, b in zip(*obs.values())):

@@ -20,18 +20,17 @@ Beside that it prints a floor: the raw ``gymnasium`` env's time for the same num
 steps (random actions; the task's simulator package's own code, e.g. Fetch with
 gymnasium-robotics' own observations, ``fast_obs=False``) plus the updates' matmul
 FLOPs (``torch.utils.flop_counter`` on one update) at the GEMM rate on the critic's
-layer shape. Both rates are measured
-during the run, in equal chunks just before each evaluation (on a separate env of the
-same task, with its own random streams, so the run itself is unchanged), so that the
-run and its floor see the same machine: on a shared host the speed drifts by tens of
-percent within minutes, and a floor taken once after the run could divide a slow run
-by a fast floor, or the reverse. The chunks' time is left out of the run's wall time;
-each chunk's rates are in the JSON (``floor.chunks``). Where rlshape's env differs from
-the package's own (Fetch: its joint-address cache), the chunks also time the gymnasium
-env inside rlshape's env, and the JSON gives the ratio against that floor too
-(``wall_over_floor_rlshape_env``). The run's wall time excludes the
-demo and potential fits and the BC pre-training at the Trainer's setup (reported beside
-it as ``bc_pretraining_s``).
+layer shape. Both rates are measured during the run, in equal chunks just before each
+evaluation (on a separate env of the same task, with its own random streams, so the
+run itself is unchanged), so that the run and its floor see the same machine: on a
+shared host the speed drifts by tens of percent within minutes, and a floor taken once
+after the run could divide a slow run by a fast floor, or the reverse. The chunks'
+time is left out of the run's wall time; each chunk's rates are in the JSON
+(``floor.chunks``). Where rlshape's env differs from the package's own (Fetch: its
+joint-address cache), the chunks also time the gymnasium env inside rlshape's env, and
+the JSON gives the ratio against that floor too (``wall_over_floor_rlshape_env``). The
+run's wall time excludes the demo and potential fits and the BC pre-training at the
+Trainer's setup (reported beside it as ``bc_pretraining_s``).
 
     python benchmarks/run_profile.py                       # PickAndPlace, 16k steps
     python benchmarks/run_profile.py --env reach2d --steps 4000 -- td3.proposal=none
@@ -285,6 +284,7 @@ def main(argv: list[str] | None = None) -> dict:
                            f"timed {probe.b.shape[1]} (td3.batch_size)")
     flops = update_flops(run, batch)
     rate, raw_s, raw_name = probe.gemm_rate(), probe.raw_env_seconds(args.steps), probe.name
+    own_s = None if probe.own is None else probe.raw_env_seconds(args.steps, "rlshape_env_s")
     floor = raw_s + updates * flops / rate
     result = {
         "command": "python benchmarks/run_profile.py " + " ".join(sys.argv[1:] if argv is None else argv)
@@ -299,10 +299,9 @@ def main(argv: list[str] | None = None) -> dict:
                   "chunks": [{k: round(v, 3) for k, v in c.items()} for c in probe.chunks],
                   "probe_s": round(probe.spent, 1)},
         "wall_over_floor": round(wall / floor, 2),
-        **({} if probe.own is None else {
-            "raw_env_rlshape_s": round(probe.raw_env_seconds(args.steps, "rlshape_env_s"), 1),
-            "wall_over_floor_rlshape_env": round(
-                wall / (floor - raw_s + probe.raw_env_seconds(args.steps, "rlshape_env_s")), 2)}),
+        **({} if own_s is None else {
+            "raw_env_rlshape_s": round(own_s, 1),
+            "wall_over_floor_rlshape_env": round(wall / (floor - raw_s + own_s), 2)}),
         "final_eval_success": summary["final_eval_success"],
         "load_average": os.getloadavg()[0], "torch_threads": torch.get_num_threads(),
     }
