@@ -179,3 +179,14 @@ def test_flow_width_default_and_what_an_older_config_reads():
     assert list(setting(_cfg(potential={"flow_hidden": [32]}), "potential.flow_hidden")) == [32]
     with pytest.raises(ValueError, match="potential.flow_hidden"):
         validate_config(_cfg(potential={"flow_hidden": [0, 64]}), num_demo_pairs=200)
+
+
+def test_flow_transforms_key():
+    """``potential.flow_transforms`` is 4 (Appendix A) where a config lacks it, and a
+    count below 1 is refused by name."""
+    from rlshape.config import setting
+
+    assert setting(_cfg(potential={}), "potential.flow_transforms") == 4
+    assert setting(_cfg(potential={"flow_transforms": 2}), "potential.flow_transforms") == 2
+    with pytest.raises(ValueError, match="potential.flow_transforms"):
+        validate_config(_cfg(potential={"flow_transforms": 0}), num_demo_pairs=200)

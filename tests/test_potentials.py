@@ -487,3 +487,21 @@ def test_recipe_flow_width_reaches_the_members(demos):
 
     assert [widths(m) for m in phi.members] == [[8, 12], [8, 12]]
     assert widths(FlowPotential(2, 2)) == [64, 64]
+
+
+def test_recipe_flow_transforms_reach_the_members(demos):
+    """``potential.flow_transforms`` sets the number of MAF bijectors of every flow
+    member (eq 3.25–3.27); a config without it keeps Appendix A's 4."""
+    from omegaconf import OmegaConf
+
+    from rlshape.runs import fit_potential_from_config
+
+    def counts(**potential) -> list[int]:
+        cfg = OmegaConf.create({"potential": dict(kind="nf", ensemble=2, scale=1.0,
+                                                  fit={"epochs": 1}, **potential)})
+        phi = fit_potential_from_config(cfg, demos, 2, 2, seed=0, progress=False,
+                                        device=torch.device("cpu"))
+        return [len(m.flow.transform.transforms) for m in phi.members]
+
+    assert counts(flow_transforms=2) == [2, 2]
+    assert counts() == [4, 4]

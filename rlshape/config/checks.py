@@ -109,7 +109,7 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "env.optimal_return": optional((_number, "a number")),
     "demos.episodes": count(1), "demos.noise": at_least_zero(),
     "potential.ensemble": count(1),
-    "potential.flow_hidden": _HIDDEN,
+    "potential.flow_hidden": _HIDDEN, "potential.flow_transforms": count(1),
     "potential.scale": (_scale_ok, "a number >= 0 or auto"),
     "potential.auto_scale.target": positive(), "potential.auto_scale.gradient": positive(),
     "potential.fit.grad_penalty": optional(at_least_zero()),

@@ -20,6 +20,7 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
     ``cfg`` is the whole recipe config (or its ``potential`` section alone, in which
     the flat key names of earlier versions are accepted): ``potential.{kind, ensemble, scale}``,
     ``potential.flow_hidden`` (NF only; [256, 256] where the config lacks it, as before it existed),
+    ``potential.flow_transforms`` (NF only; 4 where the config lacks it),
     ``potential.fit.*`` (each ``null`` means the potential's own default),
     ``potential.auto_scale.*`` and the opt-in ``experimental.{negatives,
     floor_margin, distill, compute_dtype}`` (missing keys: :data:`rlshape.config.DEFAULTS`).
@@ -57,6 +58,7 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
              if (value := opt(key)) is not None}
     if kind in ("nf", "flow"):
         extra["hidden_features"] = tuple(int(h) for h in opt("potential.flow_hidden"))
+        extra["num_transforms"] = int(opt("potential.flow_transforms"))
         if "action_smoothing" not in extra and exploration_noise:
             extra["action_smoothing"] = float(exploration_noise)
     auto = section.scale == "auto"
