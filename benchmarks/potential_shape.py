@@ -27,6 +27,8 @@ states with a + N(0, 0.2²) clamped to the box > with uniform random actions. Pe
 records the three means, the fit time and the Φ–σ curve (noise on the actions):
 
     python benchmarks/potential_shape.py --task fetch-pick-place --quality suboptimal --seeds 10
+
+``--flow-transforms N`` fits flows of N MAF bijectors instead of the default 4.
 Writes <out>/<task>_<quality>_seeds.{json,csv,png}; seeds already in the JSON are kept,
 so an interrupted sweep resumes.
 """
@@ -112,6 +114,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=None,
                         help="check the default NF and GAN's Φ ordering on seeds 0..N-1 instead")
     parser.add_argument("--kinds", nargs="+", default=["nf", "gan"], choices=["nf", "gan"])
+    parser.add_argument("--flow-transforms", type=int, default=None,
+                        help="with --seeds: MAF bijectors per flow (default: FlowPotential's, "
+                             "4; the recipes' potential.flow_transforms)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     env_cfg = task_config(args.task)
@@ -160,11 +165,12 @@ def action_box(task: str) -> tuple[torch.Tensor, torch.Tensor]:
     return bounds["action_low"].float(), bounds["action_high"].float()
 
 
-def order_one(kind: str, seed: int, demos: TensorDict, low, high) -> dict:
-    """Fit the default potential of ``kind`` on ``seed``; its three means and Φ–σ curve."""
+def order_one(kind: str, seed: int, demos: TensorDict, low, high, **kwargs) -> dict:
+    """Fit the default potential of ``kind`` (``kwargs`` to its constructor) on
+    ``seed``; its three means and Φ–σ curve."""
     obs_dim, act_dim = demos["observation"].shape[-1], demos["action"].shape[-1]
     torch.manual_seed(seed)
-    phi = KINDS[kind](obs_dim, act_dim)
+    phi = KINDS[kind](obs_dim, act_dim, **kwargs)
     start = time.time()
     phi.fit(demos, progress=False, seed=seed, action_low=low, action_high=high)
     fit_s = time.time() - start
@@ -189,14 +195,21 @@ def seed_sweep(args, demos: TensorDict) -> None:
     results = json.loads(path.read_text()) if path.exists() else {
         "task": args.task, "quality": args.quality, "pairs": demos.shape[0],
         "episodes": int(demos["episode"].max()) + 1 if "episode" in demos.keys() else None,
-        "noise": 0.2, "sigmas": ORDER_SIGMAS, "rows": []}
+        "noise": 0.2, "sigmas": ORDER_SIGMAS, "flow_transforms": args.flow_transforms,
+        "rows": []}
+    if results.get("flow_transforms") != args.flow_transforms:
+        raise SystemExit(f"{path} holds flows with flow_transforms="
+                         f"{results.get('flow_transforms')}, not {args.flow_transforms}: "
+                         "choose another --out")
     done = {(r["kind"], r["seed"]) for r in results["rows"]}
     low, high = action_box(args.task)
     for kind in args.kinds:
         for seed in range(args.seeds):
             if (kind, seed) in done:
                 continue
-            row = order_one(kind, seed, demos, low, high)
+            extra = ({"num_transforms": args.flow_transforms}
+                     if kind == "nf" and args.flow_transforms is not None else {})
+            row = order_one(kind, seed, demos, low, high, **extra)
             print(json.dumps({k: v for k, v in row.items() if k != "curve"}), flush=True)
             results["rows"].append(row)
             results["rows"].sort(key=lambda r: (r["kind"], r["seed"]))
