@@ -8,8 +8,9 @@ twin critics, policy delay 2, soft update after each actor update):
 * TD3: ``torchrl_td3`` (stock ``TD3Loss`` as ``sota-implementations/td3`` writes
   the update: the reference), ``plain_td3`` (hand-written PyTorch), ``rlshape_td3``
   (``FusedTD3Loss``, no potential), ``rlshape_nf1`` / ``rlshape_nf2``
-  (``PotentialShapingLoss`` + the default ``FlowPotential``, K=1 / K=2 members of 4
-  MAF transforms [64, 64]), ``rlshape_gan2`` (``GANPotential``, K=2); Φ(s,a) cached
+  (``PotentialShapingLoss`` + the default ``FlowPotential``, K=1 / K=2 members of 2
+  MAF transforms [64, 64]), ``rlshape_nf2_t4`` (the same with 4 transforms, the
+  default before 2), ``rlshape_gan2`` (``GANPotential``, K=2); Φ(s,a) cached
   at insertion as the recipes do. ``appendix_a_td3_nf2``: K=2 flows of 4 × [256, 256]
   (Appendix A, the ``*_thesis`` presets, the default before [64, 64]). Ablations: ``ablation_td3_unfused``
   (``fused=False``: TorchRL's code with make_adam) and ``ablation_td3_stock_adam``
@@ -78,8 +79,11 @@ def gemm_rate(seconds: float = 0.5, dtype: torch.dtype = torch.float32) -> float
 def potentials(obs_dim: int, act_dim: int) -> dict:
     demos = fake_batch(512, obs_dim, act_dim, seed=1)
     out = {}
+    # nf2_t4: the default flows with Appendix A's 4 bijectors (the default before 2)
     for name, kind, k, kw in (("nf1", "nf", 1, {}), ("nf2", "nf", 2, {}), ("gan2", "gan", 2, {}),
-                              ("nf2_appendix_a", "nf", 2, {"hidden_features": (256, 256)})):
+                              ("nf2_t4", "nf", 2, {"num_transforms": 4}),
+                              ("nf2_appendix_a", "nf", 2, {"hidden_features": (256, 256),
+                                                           "num_transforms": 4})):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             pot = make_potential(kind, obs_dim, act_dim, ensemble=k, **kw)

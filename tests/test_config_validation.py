@@ -182,9 +182,18 @@ def test_flow_width_default_and_what_an_older_config_reads():
 
 
 def test_flow_transforms_key():
-    """``potential.flow_transforms`` is 4 (Appendix A) where a config lacks it, and a
-    count below 1 is refused by name."""
+    """``potential.flow_transforms``: 2 in both recipes, 4 (Appendix A) in the thesis
+    preset and where a config lacks it (written before the key existed, with 4-bijector
+    flows, so its checkpoints still load); a count below 1 is refused by name."""
     from rlshape.config import setting
+
+    config_dir = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                              "recipes", "config")
+    with initialize_config_dir(config_dir=config_dir, version_base="1.3"):
+        assert compose("td3_shaping").potential.flow_transforms == 2
+        assert compose("sac_shaping").potential.flow_transforms == 2
+        thesis = compose("td3_shaping", overrides=["method=shaping_nf_thesis"])
+        assert thesis.potential.flow_transforms == 4
 
     assert setting(_cfg(potential={}), "potential.flow_transforms") == 4
     assert setting(_cfg(potential={"flow_transforms": 2}), "potential.flow_transforms") == 2

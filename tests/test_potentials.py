@@ -503,5 +503,8 @@ def test_recipe_flow_transforms_reach_the_members(demos):
                                         device=torch.device("cpu"))
         return [len(m.flow.transform.transforms) for m in phi.members]
 
-    assert counts(flow_transforms=2) == [2, 2]
+    assert counts(flow_transforms=3) == [3, 3]
     assert counts() == [4, 4]
+    assert len(FlowPotential(2, 2).flow.transform.transforms) == 2  # the class default
+    with pytest.raises(ValueError, match="num_transforms"):
+        FlowPotential(2, 2, num_transforms=0)

@@ -1,12 +1,13 @@
 """The default PickAndPlace slice of ``benchmarks/run_profile.py`` with another number of
-MAF transforms per flow (the default is 4, Appendix A), to price a cheaper potential.
+MAF transforms per flow, to price a cheaper potential (the probe behind the
+``fetch-pick-place_16k_s20_transforms*`` results).
 
     python benchmarks/ad_hoc/run_profile_transforms.py 2 --out <folder outside the repo>
 
-It sets ``FlowPotential``'s ``num_transforms`` for the whole process (the recipes have no
-key for it) and runs ``run_profile.main`` on the defaults; the output is named
-``transforms<N>``. Timing only: a potential with other transforms is another Φ (its fit,
-scale and the learning are not checked here).
+It sets ``FlowPotential``'s ``num_transforms`` for the whole process and runs
+``run_profile.main`` on the defaults; the output is named ``transforms<N>``. It was
+written before the recipes had a key for it: ``python benchmarks/run_profile.py --
+potential.flow_transforms=N`` now runs the same slice through the config.
 """
 from __future__ import annotations
 

@@ -30,7 +30,7 @@ potential:
   kind: gan              # nf | gan | none. GAN: measured on Reach-2D (seed 0), SAC+GAN held -7 from 3k steps on while SAC+NF collapsed
   ensemble: 2
   flow_hidden: [64, 64]  # NF only: hidden sizes of each MAF bijector's MADE (Appendix A: [256, 256])
-  flow_transforms: 4     # NF only: MAF bijectors per flow (Appendix A: 4)
+  flow_transforms: 2     # NF only: MAF bijectors per flow (Appendix A: 4)
   scale: 1.0             # k in eq 4.1 / 4.2 (SAC has no exploration noise for scale=auto's rules)
   decay_start: null      # env step where k_t starts decaying linearly to 0 (§4.4.5); null = constant
   decay_window: null

@@ -32,7 +32,7 @@ potential:
   kind: nf               # nf | gan | none (plain TD3, or TD3 + BC-init with bc.epochs > 0)
   ensemble: 2            # K members, averaged (§4.4.4)
   flow_hidden: [64, 64]  # NF only: hidden sizes of each MAF bijector's MADE (Appendix A, the *_thesis presets: [256, 256])
-  flow_transforms: 4     # NF only: MAF bijectors per flow (Appendix A: 4)
+  flow_transforms: 2     # NF only: MAF bijectors per flow (Appendix A, the *_thesis presets: 4)
   scale: auto            # k in eq 4.1 / 4.2; a number fixes it; auto: chosen by auto_scale.rule (rlshape.potentials.auto_scale)
   decay_start: null      # env step where k_t starts decaying linearly to 0 (§4.4.5); null = constant
   decay_window: null     # env steps over which it reaches 0

@@ -58,7 +58,11 @@ class FlowPotential(PotentialBase):
             useful region depends on the data's dimension and spread.
         offset_margin: the height of Φ's decreasing region, in nats of log p
             (``offset="auto"`` only).
-        num_transforms: number of MAF bijectors (Appendix A: 4).
+        num_transforms: number of MAF bijectors. Default 2 (Appendix A: 4): the
+            frozen flow's cost in a shaped update is mostly its number of small
+            ops, which grows with the bijectors, not its FLOPs; two keep Φ's
+            ordering (demos > noisy actions > random actions) on every task's
+            demos and the learning of the recipes (``benchmarks/results/flow2t``).
         hidden_features: hidden sizes of each bijector's MADE. Default [64, 64]
             (Appendix A: [256, 256]): a demo set of a few thousand pairs needs no
             more, and the frozen flow is evaluated in every shaped update (at s'
@@ -100,7 +104,7 @@ class FlowPotential(PotentialBase):
         scale: float = 1.0,
         offset: float | str = "auto",
         offset_margin: float = 8.0,
-        num_transforms: int = 4,
+        num_transforms: int = 2,
         hidden_features: Sequence[int] = (64, 64),
         grad_penalty: float = 0.0,
         clip: float = 5.0,
@@ -119,6 +123,8 @@ class FlowPotential(PotentialBase):
             raise ValueError(f"offset_margin must be > 0, got {offset_margin}")
         if grad_penalty < 0:
             raise ValueError(f"grad_penalty must be >= 0, got {grad_penalty}")
+        if int(num_transforms) < 1:
+            raise ValueError(f"num_transforms must be >= 1, got {num_transforms}")
         self.auto_offset = offset == "auto"
         self.offset_margin = float(offset_margin)
         # log b: a buffer, so a fitted "auto" b travels with state_dict
