@@ -255,7 +255,9 @@ def test_default_recipe_keeps_and_improves_pickandplace(tmp_path):
     the same numbers (282 s beside the CI run). Those numbers predate the row-major
     acting of 10-env calls (other last bits); measured again later, the test gave 1.0 0.7
     0.0 0.9 1.0 0.9 1.0 1.0 1.0 1.0 0.9 (0.96 over 24k–40k), −25.6 → −11.3 (234 s with
-    the Fetch smoke test). With one env per step
+    the Fetch smoke test). With the 2-bijector flows of the current default, the same
+    cell (``benchmarks/results/flow2t``, seed 0) gave 1.0 0.3 0.0 0.7 1.0 0.7 1.0 1.0 1.0
+    1.0 1.0 (1.0 over 24k–40k), −26.0 (BC) → −10.6. With one env per step
     (``env.num_envs=1``, ``benchmarks/results/flow64``): 0.9 0.8 0.1 0.5 0.8 1.0 1.0 1.0
     1.0 1.0 1.0, −26.4 (BC) → −9.9. A single 10-episode evaluation moves by 0.1–0.3
     between neighbours here, hence the mean. Under the thesis's TD3
