@@ -1,8 +1,8 @@
 """Resident memory of a full 1M-transition PickAndPlace replay buffer with cached Φ.
 
 The recipes' replay path (:class:`rlshape.data.ShapingReplay`, capacity 1e6, Φ(s,a)
-of every transition cached at insertion by a frozen NF ensemble, K=2 of 4 MAF
-transforms [256, 256]) is filled with real Fetch PickAndPlace transitions: one
+of every transition cached at insertion by the default frozen NF ensemble, K=2; the
+potential's size does not enter the buffer's memory) is filled with real Fetch PickAndPlace transitions: one
 batch is collected from ``make_env("fetch-pick-place")`` with a TorchRL
 ``Collector`` (random actions), so the stored keys and dtypes are exactly the
 recipe's (observation 25, action 4, reward, done/terminated/truncated,
