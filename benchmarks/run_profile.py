@@ -228,11 +228,16 @@ def update_flops(run, batch) -> float:
     return float(counter.get_total_flops()) / n
 
 
+def split_overrides(argv: list[str] | None) -> tuple[list[str], list[str]]:
+    """``(script arguments, recipe overrides)``: the overrides follow a ``--``."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--" not in argv:
+        return argv, []
+    return argv[:argv.index("--")], argv[argv.index("--") + 1:]
+
+
 def main(argv: list[str] | None = None) -> dict:
-    argv = sys.argv[1:] if argv is None else argv
-    extra: list[str] = []
-    if "--" in argv:
-        extra, argv = argv[argv.index("--") + 1:], argv[:argv.index("--")]
+    argv, extra = split_overrides(argv)
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--env", default="fetch-pick-place")
     parser.add_argument("--quality", default="suboptimal")
@@ -287,7 +292,7 @@ def main(argv: list[str] | None = None) -> dict:
     own_s = None if probe.own is None else probe.raw_env_seconds(args.steps, "rlshape_env_s")
     floor = raw_s + updates * flops / rate
     result = {
-        "command": "python benchmarks/run_profile.py " + " ".join(sys.argv[1:] if argv is None else argv)
+        "command": "python benchmarks/run_profile.py " + " ".join(argv)
                    + (" -- " + " ".join(extra) if extra else ""),
         "env": args.env, "quality": args.quality, "steps": args.steps, "updates": updates,
         "overrides": extra, "wall_s": round(wall, 1), "bc_pretraining_s": round(bc_s, 1),

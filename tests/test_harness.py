@@ -297,6 +297,16 @@ def test_run_profile_timers_are_exclusive_and_absorb_bc_and_evaluation(monkeypat
     assert timers.calls["policy"] == 4 and timers.calls["bc pretraining"] == 1
 
 
+def test_run_profile_splits_script_arguments_from_recipe_overrides():
+    """What follows ``--`` goes to the recipe, the rest to the script (run_profile.py and
+    ad_hoc/update_parts.py share this)."""
+    run_profile = load("run_profile")
+    assert run_profile.split_overrides(["--steps", "8", "--", "method=td3", "seed=1"]) == (
+        ["--steps", "8"], ["method=td3", "seed=1"])
+    assert run_profile.split_overrides(["--steps", "8"]) == (["--steps", "8"], [])
+    assert run_profile.split_overrides(["--", "x=1"]) == ([], ["x=1"])
+
+
 def test_run_profile_floor_probe_reads_no_run_randomness_and_scales_its_chunks():
     """The floor's chunks run on an env of their own without touching torch's random
     stream (the profiled run stays the run it would be), and the raw env's seconds
