@@ -117,6 +117,24 @@ def raw_gym_env(env: Any) -> Any | None:
 STOCK_ENV_KWARGS = {"fetch-pick-place": {"fast_obs": False}}
 
 
+def layer_operands(width: int, rows: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The critic's layer product's operands, ``[width, width]`` and ``[width, rows]``,
+    drawn from a private generator (the run's torch random stream is not read)."""
+    g = torch.Generator().manual_seed(0)
+    return torch.randn(width, width, generator=g), torch.randn(width, rows, generator=g)
+
+
+def matmul_rate(a: torch.Tensor, b: torch.Tensor, seconds: float) -> float:
+    """FLOP/s of ``a @ b``, repeated for ``seconds`` after five warm-up products."""
+    for _ in range(5):
+        a @ b
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        a @ b
+        n += 1
+    return 2.0 * a.shape[0] * a.shape[1] * b.shape[1] * n / (time.perf_counter() - t0)
+
+
 class FloorProbe:
     """The floor's two rates, measured in chunks spread over the run.
 
@@ -133,10 +151,7 @@ class FloorProbe:
         self.env, self.env_steps, self.gemm_s = env, int(env_steps), float(gemm_s)
         self.raw = raw_gym_env(env)
         self.own = None if own is None else raw_gym_env(own)
-        g = torch.Generator().manual_seed(0)
-        self.a = torch.randn(width, width, generator=g)
-        self.b = torch.randn(width, rows, generator=g)
-        self.flop = 2.0 * width * width * rows
+        self.a, self.b = layer_operands(width, rows)
         self.chunks: list[dict] = []
         self.spent = 0.0
         self._td = None
@@ -174,13 +189,7 @@ class FloorProbe:
                     td = self.env.reset() if bool(td["next", "done"].any()) else td["next"]
             self._td = td
         env_s = time.perf_counter() - env_start
-        for _ in range(5):
-            self.a @ self.b
-        n, t0 = 0, time.perf_counter()
-        while time.perf_counter() - t0 < self.gemm_s:
-            self.a @ self.b
-            n += 1
-        gemm = self.flop * n / (time.perf_counter() - t0)
+        gemm = matmul_rate(self.a, self.b, self.gemm_s)
         self.chunks.append({"env_steps": self.env_steps, "env_s": env_s, "gemm_gflops": gemm / 1e9,
                             **({} if own_s is None else {"rlshape_env_s": own_s})})
         self.spent += time.perf_counter() - start

@@ -42,19 +42,6 @@ PHASES = ["critic loss: networks", "critic loss: potential", "critic loss: rest"
           "actor adam", "target update"]
 
 
-def gemm_rate(width: int, rows: int, seconds: float = 0.5) -> float:
-    """FLOP/s of ``[width, width] @ [width, rows]`` (run_profile's probe shape)."""
-    g = torch.Generator().manual_seed(0)
-    a, b = torch.randn(width, width, generator=g), torch.randn(width, rows, generator=g)
-    for _ in range(5):
-        a @ b
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        a @ b
-        n += 1
-    return 2.0 * width * width * rows * n / (time.perf_counter() - t0)
-
-
 class Update:
     """The stepper's TD3 update, by hand, with each phase timed (``seconds``) and,
     with ``count=True``, its matmul FLOPs counted (``flops``)."""
@@ -152,7 +139,7 @@ def main(argv: list[str] | None = None) -> dict:
     run.train()
     update = Update(run)
     batches = [run.replay.sample_critic() for _ in range(args.updates)]
-    width, rows = int(max(cfg.td3.hidden)), int(cfg.td3.batch_size)
+    operands = run_profile.layer_operands(int(max(cfg.td3.hidden)), int(cfg.td3.batch_size))
     delay = int(update.stepper.policy_delay)
     for batch in batches[:delay]:  # FLOPs of one actor cycle, per update
         update.step(batch, count=True)
@@ -161,7 +148,7 @@ def main(argv: list[str] | None = None) -> dict:
         update.step(batch)
     rounds, rates = [], []
     for _ in range(args.rounds):
-        rates.append(gemm_rate(width, rows))
+        rates.append(run_profile.matmul_rate(*operands, seconds=0.5))
         update.seconds.clear()
         start = time.perf_counter()
         for batch in batches:
