@@ -28,7 +28,7 @@ records the three means, the fit time and the Φ–σ curve (noise on the action
 
     python benchmarks/potential_shape.py --task fetch-pick-place --quality suboptimal --seeds 10
 
-``--flow-transforms N`` fits flows of N MAF bijectors instead of the default 4.
+``--flow-transforms N`` fits flows of N MAF bijectors instead of the default 2.
 Writes <out>/<task>_<quality>_seeds.{json,csv,png}; seeds already in the JSON are kept,
 so an interrupted sweep resumes.
 """
@@ -116,7 +116,7 @@ def main() -> None:
     parser.add_argument("--kinds", nargs="+", default=["nf", "gan"], choices=["nf", "gan"])
     parser.add_argument("--flow-transforms", type=int, default=None,
                         help="with --seeds: MAF bijectors per flow (default: FlowPotential's, "
-                             "4; the recipes' potential.flow_transforms)")
+                             "2, as the recipes' potential.flow_transforms)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     env_cfg = task_config(args.task)
