@@ -349,3 +349,30 @@ def test_run_profile_floor_on_fetch_is_the_package_env_with_rlshape_env_beside_i
     assert chunk["env_s"] > 0 and chunk["rlshape_env_s"] > 0
     assert probe.raw_env_seconds(40, "rlshape_env_s") == pytest.approx(2 * chunk["rlshape_env_s"])
     assert probe.spent >= chunk["env_s"] + chunk["rlshape_env_s"]
+
+
+def test_probe_table_shows_the_options_the_probes_vary(tmp_path):
+    """benchmarks/ad_hoc/probe_table.py: one row per run folder, option columns only for
+    the options whose values differ, and the mean eval success after step 0."""
+    spec = importlib.util.spec_from_file_location("probe_table",
+                                                  BENCH / "ad_hoc" / "probe_table.py")
+    probe_table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe_table)
+    runs = []
+    for name, margin, curve in (("a", 0.0, [0.8, 0.2, 0.4]), ("b", 1.0, [0.8, 1.0, 0.7])):
+        run = tmp_path / name
+        (run / ".hydra").mkdir(parents=True)
+        (run / ".hydra" / "config.yaml").write_text(
+            f"seed: 0\nenv: {{name: reach2d}}\ntd3: {{proposal_margin: {margin}, "
+            "proposal: auto}\n")
+        with open(run / "metrics.csv", "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(["step", "eval_success", "eval_return"])
+            writer.writerows([i * 100, s, -10.0 * (1 - s)] for i, s in enumerate(curve))
+        runs.append(run)
+    probe_table.main([*map(str, runs), "--out", str(tmp_path / "out")])
+    lines = (tmp_path / "out" / "probes.md").read_text().splitlines()
+    assert "td3.proposal_margin" in lines[0] and "td3.proposal |" not in lines[0]
+    assert lines[2].startswith("| a | reach2d | 0 | 0.0 | 0.8 0.2 0.4 | 0.30 | 200 | -6.0 |")
+    assert lines[3].startswith("| b | reach2d | 0 | 1.0 | 0.8 1.0 0.7 | 0.85 | 200 | -3.0 |")
+    assert (tmp_path / "out" / "probes.png").exists() and (tmp_path / "out" / "a.csv").exists()

@@ -5,8 +5,9 @@
 For each run folder (a ``recipes/td3_shaping.py`` output with ``metrics.csv`` and
 ``.hydra/``) it copies ``metrics.csv`` and the resolved config to
 ``<out>/<run>.csv`` / ``<out>/<run>.config.yaml``, and writes ``<out>/probes.md``:
-the task, the options that the probes vary (read from the resolved config, so a
-row says what actually ran), the eval success at every evaluation, the last
+the task, the options that the probes vary (those of :data:`OPTIONS` whose value
+differs between the runs, read from the resolved config, so a row says what actually
+ran), the eval success at every evaluation and its mean after step 0, the last
 return, the drift ‖π(s_d) − a_d‖ at the last evaluation and the share of states
 where the reference proposal acted. ``<out>/probes.png`` shows the success curves.
 """
@@ -21,8 +22,10 @@ import yaml
 
 #: config entries that tell the probes apart (dotted paths; missing = not in that commit)
 OPTIONS = ["potential.kind", "bc.epochs", "td3.proposal", "td3.proposal_rule",
-           "td3.critic_init", "td3.return_bound", "td3.calibration", "td3.target_update",
-           "td3.actor_lr", "potential.observation_smoothing", "td3.bc_lambda"]
+           "td3.proposal_margin", "td3.critic_init", "td3.return_bound",
+           "experimental.return_bound", "td3.calibration", "td3.target_update",
+           "td3.actor_lr", "potential.observation_smoothing", "potential.auto_scale.gradient",
+           "td3.bc_lambda", "method.bc_lambda"]
 
 
 def _get(cfg: dict, dotted: str):
@@ -51,19 +54,31 @@ def summarise(run: Path, out: Path) -> dict:
         "success": " ".join(f"{float(r['eval_success']):.1f}" for r in rows),
         "steps": [int(float(r["step"])) for r in rows],
         "curve": [float(r["eval_success"]) for r in rows],
+        "mean_after_0": (sum(float(r["eval_success"]) for r in rows[1:]) / (len(rows) - 1)
+                         if len(rows) > 1 else float("nan")),
         "last_step": int(float(last["step"])), "last_return": float(last["eval_return"]),
         "drift": last.get("diag/demo/drift") or "–",
         "reference_share": last.get("proposal/reference_share") or "–",
     }
 
 
+def varying(entries: list[dict]) -> list[str]:
+    """The :data:`OPTIONS` whose value is not the same in every entry (all of them for
+    one entry)."""
+    if len(entries) < 2:
+        return list(OPTIONS)
+    return [k for k in OPTIONS if len({str(e[k]) for e in entries}) > 1]
+
+
 def write_table(entries: list[dict], out: Path) -> Path:
-    heads = ["run", "task", "seed", *[k.split(".")[-1] for k in OPTIONS],
-             "eval success every 2k steps", "last step", "last return", "drift", "π_ref share"]
+    options = varying(entries)
+    heads = ["run", "task", "seed", *options, "eval success at each evaluation",
+             "mean after step 0", "last step", "last return", "drift", "π_ref share"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for e in entries:
-        cells = [e["run"], e["task"], e["seed"], *[e[k] for k in OPTIONS], e["success"],
-                 e["last_step"], f"{e['last_return']:.1f}", e["drift"], e["reference_share"]]
+        cells = [e["run"], e["task"], e["seed"], *[e[k] for k in options], e["success"],
+                 f"{e['mean_after_0']:.2f}", e["last_step"], f"{e['last_return']:.1f}",
+                 e["drift"], e["reference_share"]]
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
     path = out / "probes.md"
     path.write_text("\n".join(lines) + "\n")
