@@ -15,7 +15,9 @@ actor's, and the critic decides between them by the *total* value
 * acting and evaluation (:class:`ProposalPolicy`; the exploration noise is added
   afterwards): ``rule="confident"`` (default) takes π(s) only where the critics
   agree it is better, ``min_i Q_tot,i(s, π(s)) > max_i Q_tot,i(s, π_ref(s))``, else
-  π_ref(s); ``rule="greedy"`` (IBRL's) takes the larger ``min_i Q_tot,i``;
+  π_ref(s); ``rule="greedy"`` (IBRL's) takes the larger ``min_i Q_tot,i``; with
+  ``margin=m`` (recipe key ``td3.proposal_margin``, default 0) π must be rated ``m``
+  reward units higher under either rule (``benchmarks/results/mw_hammer_early``);
 * bootstrap target (eq 4.6): ``ỹ = r − k·Φ(s,a) + γ(1−term)·max_{a' ∈ {π'(s')+ε,
   π_ref(s')}} min_i Q'_tot,i(s', a')`` (:meth:`FusedTD3.set_bootstrap_proposal`).
 
