@@ -288,13 +288,19 @@ def test_pessimistic_critic_starts_at_the_value_of_never_succeeding():
         validate_config(cfg, 100)
 
 
-def test_confident_rule_hands_over_only_where_both_critics_agree():
+def candidate_values(rows: int):
+    """A shaped loss, π, a reference, states and both candidates' values per critic copy
+    (``[candidate, copy, rows]``)."""
     loss, actor, _ = shaped_loss()
     ref = ReferenceProposal(other_actor(11))
-    obs = torch.randn(64, OBS)
-    td = TensorDict({"observation": obs}, [64])
+    obs = torch.randn(rows, OBS)
+    td = TensorDict({"observation": obs}, [rows])
     rl = actor(td.clone()).get("action")
-    per_copy = loss.action_values(td, [rl, ref(obs)], copies=True)
+    return loss, actor, ref, obs, td, rl, loss.action_values(td, [rl, ref(obs)], copies=True)
+
+
+def test_confident_rule_hands_over_only_where_both_critics_agree():
+    loss, actor, ref, obs, td, rl, per_copy = candidate_values(64)
     assert per_copy.shape == (2, 2, 64)
     torch.testing.assert_close(per_copy.min(1)[0], loss.action_values(td, [rl, ref(obs)]))
     confident = ProposalPolicy(actor, ref, loss)  # the default rule
@@ -315,12 +321,7 @@ def test_margin_asks_the_critics_for_that_much_more_before_pi_acts():
     """confident: π where min_i Q_tot,i(s, π) > max_i Q_tot,i(s, π_ref) + m; greedy: π
     where min_i Q_tot,i(s, π) >= min_i Q_tot,i(s, π_ref) + m; m = 0 is the rule without
     a margin, a margin above every gap leaves π_ref acting everywhere."""
-    loss, actor, _ = shaped_loss()
-    ref = ReferenceProposal(other_actor(11))
-    obs = torch.randn(256, OBS)
-    td = TensorDict({"observation": obs}, [256])
-    rl = actor(td.clone()).get("action")
-    per_copy = loss.action_values(td, [rl, ref(obs)], copies=True)
+    loss, actor, ref, obs, td, rl, per_copy = candidate_values(256)
     for rule, theirs in (("confident", per_copy[1].max(0)[0]),
                          ("greedy", per_copy[1].min(0)[0])):
         gap = per_copy[0].min(0)[0] - theirs  # > 0 (confident) / >= 0 (greedy): π acts
