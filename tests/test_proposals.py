@@ -317,53 +317,6 @@ def test_confident_rule_hands_over_only_where_both_critics_agree():
         ProposalPolicy(actor, ref, loss, rule="best")
 
 
-def test_margin_asks_the_critics_for_that_much_more_before_pi_acts():
-    """confident: π where min_i Q_tot,i(s, π) > max_i Q_tot,i(s, π_ref) + m; greedy: π
-    where min_i Q_tot,i(s, π) >= min_i Q_tot,i(s, π_ref) + m; m = 0 is the rule without
-    a margin, a margin above every gap leaves π_ref acting everywhere."""
-    loss, actor, ref, obs, td, rl, per_copy = candidate_values(256)
-    for rule, theirs in (("confident", per_copy[1].max(0)[0]),
-                         ("greedy", per_copy[1].min(0)[0])):
-        gap = per_copy[0].min(0)[0] - theirs  # > 0 (confident) / >= 0 (greedy): π acts
-        pos = gap[gap > 0].sort()[0]
-        margin = float(pos[len(pos) // 2 - 1: len(pos) // 2 + 1].mean())  # between two gaps
-        take_rl = gap > margin
-        assert 0 < int(take_rl.sum()) < int((gap > 0).sum())  # fewer than without it
-        policy = ProposalPolicy(actor, ref, loss, rule=rule, margin=margin)
-        out = policy(td.clone())["action"]
-        torch.testing.assert_close(out, torch.where(take_rl.unsqueeze(-1), rl, ref(obs)))
-        assert policy.reference_share == pytest.approx(1 - take_rl.float().mean().item())
-        none = ProposalPolicy(actor, ref, loss, rule=rule, margin=float(gap.max()) + 1.0)
-        torch.testing.assert_close(none(td.clone())["action"], ref(obs))
-        assert none.reference_share == 1.0
-    assert ProposalPolicy(actor, ref, loss).margin == 0.0
-    for bad in (-0.5, float("nan"), True, "1"):
-        with pytest.raises(ValueError, match="margin=.* must be a number >= 0"):
-            ProposalPolicy(actor, ref, loss, margin=bad)
-
-
-def test_recipe_validates_the_margin_and_old_checkpoints_resume_at_no_margin():
-    cfg = _cfg()
-    validate_config(cfg, 100)  # absent: 0
-    for bad in (-1.0, "one", True):
-        cfg.td3.proposal_margin = bad
-        with pytest.raises(ValueError, match="td3.proposal_margin=.* must be a number >= 0"):
-            validate_config(cfg, 100)
-    cfg.td3.proposal_margin = 1
-    validate_config(cfg, 100)
-    from rlshape.trainers.run_folder import _current_layout, config_differences
-    from test_trainers import compose
-
-    current = OmegaConf.to_container(compose(), resolve=True)
-    assert current["td3"]["proposal_margin"] == 0.0
-    saved = OmegaConf.to_container(compose(), resolve=True)
-    del saved["td3"]["proposal_margin"]  # a run recorded before the key existed
-    assert config_differences(_current_layout(saved, current), current) == []
-    wider = OmegaConf.to_container(compose("td3.proposal_margin=1.0"), resolve=True)
-    assert config_differences(_current_layout(saved, wider), wider) == [
-        ("td3.proposal_margin", 0.0, 1.0)]
-
-
 def test_recipe_critic_init_and_return_bound_choice():
     assert critic_start(_cfg(), _cfg().td3) == pytest.approx(-20.0)  # shaped + BC-init
     for cfg in (_cfg(kind="none"), _cfg(bc_epochs=0), _cfg(init="default")):

@@ -281,11 +281,6 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
               or (type(until) is int and until > 0)):  # not a bool, not a float
         problems.append(f"td3.proposal_until={until!r} must be a number of env steps > 0 "
                         "or null (never)")
-    elif not ((margin := setting(cfg, "td3.proposal_margin")) is not None
-              and not isinstance(margin, bool) and isinstance(margin, (int, float))
-              and margin >= 0):
-        problems.append(f"td3.proposal_margin={margin!r} must be a number >= 0 "
-                        "(reward units)")
     elif proposal == "bc" and (bc is None or bc.epochs <= 0):
         problems.append("td3.proposal=bc needs bc.epochs > 0 (the reference is the BC actor)")
     if bc is not None and bc.get("only") and bc.get("epochs", 1) <= 0:

@@ -49,7 +49,6 @@ DEFAULTS: dict[str, Any] = {
     "experimental.compute_dtype": None, "experimental.distill": False,
     "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
     "experimental.return_bound": "none", "td3.proposal_until": None,
-    "td3.proposal_margin": 0.0,
     "potential.flow_hidden": [256, 256], "potential.flow_transforms": 4, "env.num_envs": 1,
 }
 

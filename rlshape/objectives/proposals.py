@@ -15,9 +15,7 @@ actor's, and the critic decides between them by the *total* value
 * acting and evaluation (:class:`ProposalPolicy`; the exploration noise is added
   afterwards): ``rule="confident"`` (default) takes π(s) only where the critics
   agree it is better, ``min_i Q_tot,i(s, π(s)) > max_i Q_tot,i(s, π_ref(s))``, else
-  π_ref(s); ``rule="greedy"`` (IBRL's) takes the larger ``min_i Q_tot,i``; with
-  ``margin=m`` (recipe key ``td3.proposal_margin``, default 0) π must be rated ``m``
-  reward units higher under either rule (``benchmarks/results/mw_hammer_early``);
+  π_ref(s); ``rule="greedy"`` (IBRL's) takes the larger ``min_i Q_tot,i``;
 * bootstrap target (eq 4.6): ``ỹ = r − k·Φ(s,a) + γ(1−term)·max_{a' ∈ {π'(s')+ε,
   π_ref(s')}} min_i Q'_tot,i(s', a')`` (:meth:`FusedTD3.set_bootstrap_proposal`).
 
@@ -100,14 +98,8 @@ class ProposalPolicy(TensorDictModuleBase):
             (``FusedTD3Loss`` or ``PotentialShapingLoss(TD3Loss, ...)``), whose
             online critics score the two candidates.
         rule: ``"confident"``: π where ``min_i Q_tot,i(s, π(s)) > max_i
-            Q_tot,i(s, π_ref(s)) + margin``; ``"greedy"``: π where ``min_i Q_tot,i(s,
-            π(s)) >= min_i Q_tot,i(s, π_ref(s)) + margin`` (IBRL, Hu et al. 2023, with
-            margin 0).
-        margin: how much higher (in reward units) π's value must be before it acts
-            instead of π_ref, ``>= 0``. 0 (the default) is the rule as stated above
-            with no margin; 1 asks the critics to rate π at least one step of a
-            −1-per-step reward better. Only acting reads it; the bootstrap target's
-            choice (:class:`ReferenceProposal` in the loss) is a plain max.
+            Q_tot,i(s, π_ref(s))``; ``"greedy"``: π where ``min_i Q_tot,i(s, π(s)) >=
+            min_i Q_tot,i(s, π_ref(s))`` (IBRL, Hu et al. 2023).
 
     Keys: reads the actor's in_keys, writes its action key. :attr:`reference_share`
     is the share of calls (states) where π_ref's action won since the last
@@ -116,14 +108,11 @@ class ProposalPolicy(TensorDictModuleBase):
     """
 
     def __init__(self, actor: TensorDictModuleBase, proposal: ReferenceProposal,
-                 loss: torch.nn.Module, *, rule: str = "confident",
-                 margin: float = 0.0) -> None:
+                 loss: torch.nn.Module, *, rule: str = "confident") -> None:
         super().__init__()
         if rule not in SELECTION_RULES:
             raise ValueError(f"rule={rule!r} must be one of {', '.join(SELECTION_RULES)}")
-        if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not margin >= 0:
-            raise ValueError(f"margin={margin!r} must be a number >= 0 (reward units)")
-        self.rule, self.margin = rule, float(margin)
+        self.rule = rule
         if not hasattr(loss, "action_values"):
             raise TypeError(f"ProposalPolicy needs a TD3 loss with action_values(); "
                             f"{type(loss).__name__} has none")
@@ -182,9 +171,9 @@ class ProposalPolicy(TensorDictModuleBase):
         values = self._loss.action_values(tensordict.select(*self.in_keys), [rl, ref],
                                           copies=True)  # [2, copies, *B]
         if self.rule == "greedy":
-            take_ref = values[1].min(0)[0] + self.margin > values[0].min(0)[0]
+            take_ref = values[1].min(0)[0] > values[0].min(0)[0]
         else:
-            take_ref = values[0].min(0)[0] <= values[1].max(0)[0] + self.margin
+            take_ref = values[0].min(0)[0] <= values[1].max(0)[0]
         self._chosen += int(take_ref.sum())
         self._seen += take_ref.numel()
         tensordict.set(action_key, torch.where(take_ref.unsqueeze(-1), ref, rl))

@@ -159,8 +159,7 @@ def make_replay_and_policy(cfg: Any, loss: Any, actor: Any, potential: Any, demo
         reference = ReferenceProposal(actor)
         loss.set_bootstrap_proposal(reference)
         acting = ProposalPolicy(actor, reference, loss,
-                                rule=section.get("proposal_rule", "confident"),
-                                margin=setting(cfg, "td3.proposal_margin"))
+                                rule=section.get("proposal_rule", "confident"))
     policy = make_exploration_policy(acting, action_spec, noise_std=section.exploration_noise,
                                      random_prob=section.random_action_prob, device=device)
     return ReplayParts(replay, acting, reference, policy)
