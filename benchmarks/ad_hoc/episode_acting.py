@@ -1,7 +1,8 @@
 """A recipe run whose collector batches are acted whole by one policy, in turn: the
 frozen BC reference alone for one batch, π alone for the next, and so on, instead of
 the per-state mixture of the BC reference proposal (``td3.proposal``). Evaluations
-play π alone.
+play π alone. ``--acting mixture`` keeps the run's per-state acting and only evaluates
+π alone: the control.
 
     python benchmarks/ad_hoc/episode_acting.py --env mw-hammer --steps 60000 \\
         --out <run folder> -- demos.quality=suboptimal seed=0 env.eval_episodes=20
@@ -56,6 +57,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--env", default="mw-hammer", help="the recipe's env preset")
     parser.add_argument("--steps", type=int, default=60000, help="env steps (env.total_frames)")
     parser.add_argument("--out", type=Path, required=True, help="run folder to write")
+    parser.add_argument("--acting", choices=("turns", "mixture"), default="turns",
+                        help="turns: whole batches by the reference and by π in turn; "
+                             "mixture: the run's own per-state acting (the control)")
     parser.add_argument("overrides", nargs="*", help="recipe overrides, after --")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     from run_profile import compose  # the recipe's config, composed with the overrides
@@ -66,13 +70,14 @@ def main(argv: list[str] | None = None) -> dict:
     policy = run.policy
     if not isinstance(policy, ProposalPolicy):
         raise SystemExit("this probe needs the BC reference proposal (td3.proposal=bc|auto)")
-    policy.__class__ = WholeBatchActing
     actor = policy.actor
+    if args.acting == "turns":
+        policy.__class__ = WholeBatchActing
 
-    def take_turns() -> None:
-        policy.reference_turn = not policy.reference_turn
+        def take_turns() -> None:
+            policy.reference_turn = not policy.reference_turn
 
-    run.trainer.register_op("post_steps", take_turns)
+        run.trainer.register_op("post_steps", take_turns)
     fn = run.evaluation.evaluate  # partial(evaluate, eval_env, policy, **keywords)
     run.evaluation.evaluate = partial(fn.func, fn.args[0], actor, **fn.keywords)
     return run.train()
