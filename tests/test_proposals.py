@@ -519,3 +519,27 @@ def test_a_checkpoint_from_before_the_handover_key_resumes_only_without_it():
     assert diffs == [("td3.proposal_until", None, 120000)]
     old = OmegaConf.to_container(compose("td3.proposal_until=null"), resolve=True)
     assert config_differences(_current_layout(saved, old), old) == []
+
+
+def test_whole_batch_acting_probe_writes_one_policys_action_per_turn():
+    """benchmarks/ad_hoc/episode_acting.py: in the reference's turn every state gets
+    π_ref(s) and counts as the reference's, in π's turn every state gets π(s)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "ad_hoc" / "episode_acting.py"
+    spec = importlib.util.spec_from_file_location("episode_acting", path)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    loss, actor, _ = shaped_loss()
+    ref = ReferenceProposal(other_actor(11))
+    policy = ProposalPolicy(actor, ref, loss)
+    policy.__class__ = probe.WholeBatchActing
+    obs = torch.randn(6, OBS)
+    rl = actor(TensorDict({"observation": obs}, [6])).get("action")
+    assert not torch.allclose(rl, ref(obs))
+    policy.reference_turn = True
+    torch.testing.assert_close(policy(TensorDict({"observation": obs}, [6]))["action"], ref(obs))
+    policy.reference_turn = False
+    torch.testing.assert_close(policy(TensorDict({"observation": obs}, [6]))["action"], rl)
+    assert policy.reference_share == pytest.approx(0.5)
