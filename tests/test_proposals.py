@@ -533,8 +533,7 @@ def test_whole_batch_acting_probe_writes_one_policys_action_per_turn():
     spec.loader.exec_module(probe)
     loss, actor, _ = shaped_loss()
     ref = ReferenceProposal(other_actor(11))
-    policy = ProposalPolicy(actor, ref, loss)
-    policy.__class__ = probe.WholeBatchActing
+    policy = probe.whole_batch_acting(ProposalPolicy(actor, ref, loss))
     obs = torch.randn(6, OBS)
     rl = actor(TensorDict({"observation": obs}, [6])).get("action")
     assert not torch.allclose(rl, ref(obs))

@@ -36,20 +36,29 @@ from rlshape.trainers import make_shaping_trainer  # noqa: E402
 
 class WholeBatchActing(ProposalPolicy):
     """:class:`ProposalPolicy` whose ``forward`` writes one policy's action for every
-    state: the reference's while :attr:`reference_turn`, else π's."""
+    state: the reference's while :attr:`reference_turn`, else π's (the parent's
+    π-alone acting, with :attr:`reference_acts` off). Make one with
+    :func:`whole_batch_acting`."""
 
     reference_turn: bool = True
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not self.reference_turn:
+            return super().forward(tensordict)
         obs = tensordict.get(self.proposal.in_key)
         n = obs[..., 0].numel()
         self._seen += n
-        if self.reference_turn:
-            self._chosen += n
-            return tensordict.set(self.out_keys[0], self.proposal(obs))
-        action = self.actor(tensordict.select(*self.in_keys).clone()).get(self.out_keys[0])
-        return tensordict.set(self.out_keys[0], action)
+        self._chosen += n
+        return tensordict.set(self.out_keys[0], self.proposal(obs))
+
+
+def whole_batch_acting(policy: ProposalPolicy) -> WholeBatchActing:
+    """Turn the run's ``policy`` into a :class:`WholeBatchActing` in place (the
+    collector, the loss hooks and the checkpoints keep their reference to it)."""
+    policy.__class__ = WholeBatchActing
+    policy.reference_acts = False  # π's turns: ProposalPolicy's π-alone acting
+    return policy
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -72,7 +81,7 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit("this probe needs the BC reference proposal (td3.proposal=bc|auto)")
     actor = policy.actor
     if args.acting == "turns":
-        policy.__class__ = WholeBatchActing
+        whole_batch_acting(policy)
 
         def take_turns() -> None:
             policy.reference_turn = not policy.reference_turn
