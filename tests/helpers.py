@@ -1,6 +1,10 @@
 """Small hand-checkable modules shared by the tests."""
 from __future__ import annotations
 
+import importlib.util
+import sys
+from pathlib import Path
+
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
@@ -77,3 +81,18 @@ def transitions(n: int = 6, seed: int = 0, obs_dim: int = 2, act_dim: int = 2) -
         },
         [n],
     )
+
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def load_benchmark(name: str):
+    """Import ``benchmarks/<name>.py``, e.g. ``"report"`` or ``"ad_hoc/probe_table"``
+    (benchmarks/ is not a package); the module is kept under its file's stem."""
+    stem = Path(name).stem
+    if stem in sys.modules:
+        return sys.modules[stem]
+    spec = importlib.util.spec_from_file_location(stem, BENCH / f"{name}.py")
+    module = sys.modules[stem] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

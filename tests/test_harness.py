@@ -16,6 +16,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from helpers import load_benchmark as load
+
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
 TINY = ["env.total_frames=400", "env.frames_per_batch=200", "env.updates_per_batch=2",
@@ -23,16 +25,6 @@ TINY = ["env.total_frames=400", "env.frames_per_batch=200", "env.updates_per_bat
         "demos.episodes=2", "td3.hidden=[32]", "td3.batch_size=32", "td3.demo_batch_size=16"]
 METRICS_FIELDS = ["step", "eval_success", "eval_return", "updates", "wall_time_s",
                   "potential_scale"]
-
-
-def load(name: str):
-    """Import ``benchmarks/<name>.py`` (benchmarks/ is not a package)."""
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    module = sys.modules[name] = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 report = load("report")
@@ -354,10 +346,7 @@ def test_run_profile_floor_on_fetch_is_the_package_env_with_rlshape_env_beside_i
 def test_probe_table_shows_the_options_the_probes_vary(tmp_path):
     """benchmarks/ad_hoc/probe_table.py: one row per run folder, option columns only for
     the options whose values differ, and the mean eval success after step 0."""
-    spec = importlib.util.spec_from_file_location("probe_table",
-                                                  BENCH / "ad_hoc" / "probe_table.py")
-    probe_table = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(probe_table)
+    probe_table = load("ad_hoc/probe_table")
     runs = []
     for name, margin, curve in (("a", 0.0, [0.8, 0.2, 0.4]), ("b", 1.0, [0.8, 1.0, 0.7])):
         run = tmp_path / name

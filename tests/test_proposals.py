@@ -21,7 +21,7 @@ from rlshape.runs import validate_config
 from rlshape.trainers.options import critic_start, use_proposal, use_return_bound
 from rlshape.trainers.hooks import ReferenceProposalHook
 
-from helpers import linear_potential
+from helpers import linear_potential, load_benchmark
 from test_torchrl_parity import ACT, OBS, SPEC, make_data, make_nets
 
 GAMMA, K = 0.9, 0.5
@@ -524,13 +524,7 @@ def test_a_checkpoint_from_before_the_handover_key_resumes_only_without_it():
 def test_whole_batch_acting_probe_writes_one_policys_action_per_turn():
     """benchmarks/ad_hoc/episode_acting.py: in the reference's turn every state gets
     π_ref(s) and counts as the reference's, in π's turn every state gets π(s)."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "ad_hoc" / "episode_acting.py"
-    spec = importlib.util.spec_from_file_location("episode_acting", path)
-    probe = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(probe)
+    probe = load_benchmark("ad_hoc/episode_acting")
     loss, actor, _ = shaped_loss()
     ref = ReferenceProposal(other_actor(11))
     policy = probe.whole_batch_acting(ProposalPolicy(actor, ref, loss))
