@@ -21,7 +21,7 @@ from rlshape.runs import validate_config
 from rlshape.trainers.options import critic_start, use_proposal, use_return_bound
 from rlshape.trainers.hooks import ReferenceProposalHook
 
-from helpers import linear_potential, load_benchmark
+from helpers import linear_potential
 from test_torchrl_parity import ACT, OBS, SPEC, make_data, make_nets
 
 GAMMA, K = 0.9, 0.5
@@ -234,7 +234,7 @@ def test_reference_hook_copies_once_and_checkpoints_the_reference():
 
 
 def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False,
-         init="auto", bound="auto", fraction=0.25, until=None):
+         init="auto", bound="auto", fraction=0.25, until=None, rule="confident"):
     return OmegaConf.create({
         "env": {"name": "reach2d", "horizon": 20},
         "potential": {"kind": kind},
@@ -243,7 +243,7 @@ def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False,
         "experimental": {"return_bound": bound},
         "td3": {"proposal": proposal, "nstep": 1, "gamma": 0.95, "demo_batch_size": 8,
                 "critic_init": init, "demo_critic_fraction": fraction,
-                "proposal_until": until},
+                "proposal_until": until, "proposal_rule": rule},
     })
 
 
@@ -521,18 +521,43 @@ def test_a_checkpoint_from_before_the_handover_key_resumes_only_without_it():
     assert config_differences(_current_layout(saved, old), old) == []
 
 
-def test_whole_batch_acting_probe_writes_one_policys_action_per_turn():
-    """benchmarks/ad_hoc/episode_acting.py: in the reference's turn every state gets
-    π_ref(s) and counts as the reference's, in π's turn every state gets π(s)."""
-    probe = load_benchmark("ad_hoc/episode_acting")
+def test_turns_rule_acts_whole_batches_by_one_policy_and_evaluates_pi(tmp_path):
+    """``rule="turns"``: while it is π_ref's turn every state gets π_ref(s) (and counts
+    as π_ref's), in π's turn every state gets π(s); after the hand-over π acts whatever
+    the turn. The recipe flips the turn after each collected batch and evaluates π."""
+    from rlshape.trainers.hooks import ProposalTurnsHook
+    from test_trainers import build, metrics
+
     loss, actor, _ = shaped_loss()
     ref = ReferenceProposal(other_actor(11))
-    policy = probe.whole_batch_acting(ProposalPolicy(actor, ref, loss))
+    policy = ProposalPolicy(actor, ref, loss, rule="turns")
     obs = torch.randn(6, OBS)
     rl = actor(TensorDict({"observation": obs}, [6])).get("action")
-    assert not torch.allclose(rl, ref(obs))
-    policy.reference_turn = True
-    torch.testing.assert_close(policy(TensorDict({"observation": obs}, [6]))["action"], ref(obs))
-    policy.reference_turn = False
-    torch.testing.assert_close(policy(TensorDict({"observation": obs}, [6]))["action"], rl)
-    assert policy.reference_share == pytest.approx(0.5)
+    assert policy.reference_turn and not torch.allclose(rl, ref(obs))
+    torch.testing.assert_close(policy(TensorDict({"observation": obs}, [6]))["action"], ref(obs),
+                               rtol=0, atol=0)
+    assert policy.reference_share == 1.0
+    hook = ProposalTurnsHook(policy)
+    hook()
+    out = policy(TensorDict({"observation": obs}, [6]))
+    torch.testing.assert_close(out["action"], rl, rtol=0, atol=0)
+    assert set(out.keys()) == {"observation", "action"} and policy.reference_share == 0.5
+    saved = hook.state_dict()
+    hook()
+    assert policy.reference_turn and saved == {"reference_turn": False}
+    hook.load_state_dict(saved)
+    assert not policy.reference_turn
+    hook()
+    policy.hand_over()
+    torch.testing.assert_close(policy(TensorDict({"observation": obs}, [6]))["action"], rl,
+                               rtol=0, atol=0)
+    with pytest.raises(ValueError, match="td3.proposal_rule='turn' must be one of "
+                                         "confident, greedy, turns"):
+        validate_config(_cfg(rule="turn"), 100)
+
+    run = build(tmp_path, "td3.proposal=auto", "td3.proposal_rule=turns")
+    assert run.policy.rule == "turns" and run.evaluation.evaluate.args[1] is run.actor
+    run.train()
+    shares = [float(r["proposal/reference_share"]) for r in metrics(tmp_path)]
+    # each row counts the batch it is evaluated before: π_ref's, π's, π_ref's
+    assert shares[:3] == [1.0, 0.0, 1.0], shares

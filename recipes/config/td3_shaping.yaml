@@ -84,7 +84,7 @@ td3:
   target_update: auto    # epoch: one soft update per collected batch (Algorithm 2 l.20-22); step: after every actor update; auto: step with the BC reference proposal, epoch without
   policy_delay: 2
   proposal: auto         # bc: a frozen copy of the BC actor proposes an action beside π's, in acting and in the bootstrap target, and the critic picks the better by Q̃+k·Φ (IBRL, Hu et al. 2023; not in the thesis); none: the thesis's TD3 (with the auto keys above: Appendix A); auto: bc for shaped methods with BC-init
-  proposal_rule: confident # confident: π acts where min_i Q_tot,i(s,π(s)) > max_i Q_tot,i(s,π_ref(s)) (the twin critics agree it is better); greedy: IBRL's larger min_i Q_tot,i
+  proposal_rule: confident # confident: π acts where min_i Q_tot,i(s,π(s)) > max_i Q_tot,i(s,π_ref(s)) (the twin critics agree it is better); greedy: IBRL's larger min_i Q_tot,i; turns: no per-state choice, whole collector batches (episodes, in the presets) are acted by π_ref and by π in turn and π alone is evaluated (benchmarks/results/mw_hammer_early)
   proposal_until: 120000 # env steps after which the reference stops competing and π acts (and is evaluated) alone; the bootstrap target keeps the proposal; null: never (not in the thesis). 120000 = 3/4 of the robot tasks' 160k (benchmarks/results/robot_handover); runs of 120k steps or fewer never hand over
   policy_noise: 0.2
   noise_clip: 0.5

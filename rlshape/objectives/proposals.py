@@ -16,6 +16,9 @@ actor's, and the critic decides between them by the *total* value
   afterwards): ``rule="confident"`` (default) takes π(s) only where the critics
   agree it is better, ``min_i Q_tot,i(s, π(s)) > max_i Q_tot,i(s, π_ref(s))``, else
   π_ref(s); ``rule="greedy"`` (IBRL's) takes the larger ``min_i Q_tot,i``;
+  ``rule="turns"`` makes no per-state choice: whole collector batches are acted by
+  π_ref and by π in turn (:class:`~rlshape.trainers.hooks.ProposalTurnsHook`), and
+  π alone is evaluated;
 * bootstrap target (eq 4.6): ``ỹ = r − k·Φ(s,a) + γ(1−term)·max_{a' ∈ {π'(s')+ε,
   π_ref(s')}} min_i Q'_tot,i(s', a')`` (:meth:`FusedTD3.set_bootstrap_proposal`).
 
@@ -54,7 +57,7 @@ __all__ = ["PROPOSALS", "SELECTION_RULES", "ReferenceProposal", "ProposalPolicy"
 #: ``none`` (the thesis's TD3), ``auto`` (``bc`` for shaped, BC-initialised runs)
 PROPOSALS = ("auto", "bc", "none")
 #: how :class:`ProposalPolicy` chooses between π and π_ref
-SELECTION_RULES = ("confident", "greedy")
+SELECTION_RULES = ("confident", "greedy", "turns")
 
 
 class ReferenceProposal(torch.nn.Module):
@@ -99,7 +102,9 @@ class ProposalPolicy(TensorDictModuleBase):
             online critics score the two candidates.
         rule: ``"confident"``: π where ``min_i Q_tot,i(s, π(s)) > max_i
             Q_tot,i(s, π_ref(s))``; ``"greedy"``: π where ``min_i Q_tot,i(s, π(s)) >=
-            min_i Q_tot,i(s, π_ref(s))`` (IBRL, Hu et al. 2023).
+            min_i Q_tot,i(s, π_ref(s))`` (IBRL, Hu et al. 2023); ``"turns"``: no
+            per-state choice: π_ref acts on every state while :attr:`reference_turn`,
+            π otherwise (:meth:`next_turn` flips it, e.g. after each collector batch).
 
     Keys: reads the actor's in_keys, writes its action key. :attr:`reference_share`
     is the share of calls (states) where π_ref's action won since the last
@@ -123,10 +128,16 @@ class ProposalPolicy(TensorDictModuleBase):
         self._chosen, self._seen = 0, 0
         #: whether π_ref still competes with π (``False`` after :meth:`hand_over`)
         self.reference_acts = True
+        #: ``rule="turns"``: whether π_ref acts on every state now (else π does)
+        self.reference_turn = True
 
     def hand_over(self) -> None:
         """From now on π acts alone: no candidate scoring, π's action is written."""
         self.reference_acts = False
+
+    def next_turn(self) -> None:
+        """``rule="turns"``: hand the acting to the other policy, π_ref ↔ π."""
+        self.reference_turn = not self.reference_turn
 
     @property
     def reference_share(self) -> float:
@@ -158,7 +169,11 @@ class ProposalPolicy(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         action_key = self.out_keys[0]
         obs = tensordict.get(self.proposal.in_key)
-        if not self.reference_acts:  # π alone: only its action is written, as below
+        if self.reference_acts and self.rule == "turns" and self.reference_turn:
+            n = obs[..., 0].numel()  # π_ref alone, on every state
+            self._seen, self._chosen = self._seen + n, self._chosen + n
+            return tensordict.set(action_key, self.proposal(obs))
+        if not self.reference_acts or self.rule == "turns":  # π alone: its action only
             self._seen += obs[..., 0].numel()
             rl = self.actor(tensordict.select(*self.in_keys).clone()).get(action_key)
             return tensordict.set(action_key, rl)

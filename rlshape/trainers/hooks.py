@@ -321,6 +321,40 @@ class ProposalHandoverHook(TrainerHookBase):
         trainer.register_op("pre_optim_steps", self)
 
 
+class ProposalTurnsHook(TrainerHookBase):
+    """``td3.proposal_rule=turns``: after each collected batch's updates, hand the
+    acting to the other policy (:meth:`~rlshape.objectives.proposals.ProposalPolicy.next_turn`),
+    so whole batches are acted by π_ref and by π in turn. Whose turn it is goes
+    into checkpoints with this hook.
+
+    Examples:
+        >>> from rlshape.objectives.proposals import ProposalPolicy
+        >>> acting = ProposalPolicy.__new__(ProposalPolicy)
+        >>> acting.reference_turn = True
+        >>> hook = ProposalTurnsHook(acting)
+        >>> hook(); acting.reference_turn
+        False
+        >>> hook.state_dict()
+        {'reference_turn': False}
+    """
+
+    def __init__(self, acting: Any) -> None:
+        self.acting = acting
+
+    def __call__(self) -> None:
+        self.acting.next_turn()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"reference_turn": bool(self.acting.reference_turn)}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.acting.reference_turn = bool(state_dict["reference_turn"])
+
+    def register(self, trainer: Any, name: str = "proposal_turns") -> None:
+        trainer.register_op("post_steps", self)
+        trainer.register_module(name, self)
+
+
 class TargetUpdateHook(TrainerHookBase):
     """One ``target_updater.step()`` after the optimisation steps of each
     collected batch (Algorithm 2 lines 20-22).
@@ -352,4 +386,5 @@ class TargetUpdateHook(TrainerHookBase):
 
 
 __all__ = ["BCPretrainHook", "DemoActorStates", "EvaluationHook", "LossLogHook",
-           "ReferenceProposalHook", "ScaleScheduleHook", "ShapingReplayHook", "TargetUpdateHook"]
+           "ProposalHandoverHook", "ProposalTurnsHook", "ReferenceProposalHook",
+           "ScaleScheduleHook", "ShapingReplayHook", "TargetUpdateHook"]

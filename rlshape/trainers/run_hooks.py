@@ -28,6 +28,7 @@ from rlshape.trainers.hooks import (
     EvaluationHook,
     LossLogHook,
     ProposalHandoverHook,
+    ProposalTurnsHook,
     ReferenceProposalHook,
     ScaleScheduleHook,
     ShapingReplayHook,
@@ -75,6 +76,9 @@ def register_hooks(trainer: Any, cfg: Any, *, task: Any, nets: Networks, parts: 
         until = setting(cfg, "td3.proposal_until")
         if until is not None:  # then π acts alone (acting is the ProposalPolicy)
             ProposalHandoverHook(acting, at_frames=int(until)).register(trainer)
+    turns = isinstance(acting, ProposalPolicy) and acting.rule == "turns"
+    if turns:  # whole batches by π_ref and by π in turn
+        ProposalTurnsHook(acting).register(trainer)
     ckpt_cfg = cfg.get("checkpoint") or {}
     checkpointing = CheckpointHook(run_dir / "checkpoints", every=ckpt_cfg.get("every"),
                                    keep=int(ckpt_cfg.get("keep", 2)),
@@ -97,8 +101,9 @@ def register_hooks(trainer: Any, cfg: Any, *, task: Any, nets: Networks, parts: 
             row.update({f"diag/{k}": round(v, 5) for k, v in diag.items()})
         return row
 
+    evaluated = actor if turns else acting  # turns: no mixture is ever played, π is evaluated
     evaluation = EvaluationHook(
-        recorder, partial(evaluate, eval_env, acting, num_episodes=cfg.env.eval_episodes,
+        recorder, partial(evaluate, eval_env, evaluated, num_episodes=cfg.env.eval_episodes,
                           max_steps=cfg.env.horizon),
         every=cfg.env.eval_every, total_frames=cfg.env.total_frames, extra=extra_columns)
     evaluation.register(trainer)
