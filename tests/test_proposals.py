@@ -525,6 +525,9 @@ def test_turns_rule_acts_whole_batches_by_one_policy_and_evaluates_pi(tmp_path):
     """``rule="turns"``: while it is π_ref's turn every state gets π_ref(s) (and counts
     as π_ref's), in π's turn every state gets π(s); after the hand-over π acts whatever
     the turn. The recipe flips the turn after each collected batch and evaluates π."""
+    import hashlib
+    import json
+
     from rlshape.trainers.hooks import ProposalTurnsHook
     from test_trainers import build, metrics
 
@@ -555,9 +558,20 @@ def test_turns_rule_acts_whole_batches_by_one_policy_and_evaluates_pi(tmp_path):
                                          "confident, greedy, turns"):
         validate_config(_cfg(rule="turn"), 100)
 
-    run = build(tmp_path, "td3.proposal=auto", "td3.proposal_rule=turns")
+    opts = ("td3.proposal=auto", "td3.proposal_rule=turns", "checkpoint.every=200")
+    run = build(tmp_path, *opts)
     assert run.policy.rule == "turns" and run.evaluation.evaluate.args[1] is run.actor
     run.train()
     shares = [float(r["proposal/reference_share"]) for r in metrics(tmp_path)]
     # each row counts the batch it is evaluated before: π_ref's, π's, π_ref's
     assert shares[:3] == [1.0, 0.0, 1.0], shares
+    # resumed after the first batch, the run goes on with π's turn
+    ckpts = tmp_path / "checkpoints"
+    digest = hashlib.sha256((ckpts / "step_000000200" / "checksums.json").read_bytes())
+    (ckpts / "latest.json").write_text(json.dumps(
+        {"name": "step_000000200", "step": 200, "checksums_sha256": digest.hexdigest()}))
+    (tmp_path / "summary.json").unlink()
+    resumed = build(tmp_path, *opts, "resume=true")
+    assert resumed.resumed_from.name == "step_000000200"
+    resumed.train()
+    assert [float(r["proposal/reference_share"]) for r in metrics(tmp_path)][:3] == shares[:3]

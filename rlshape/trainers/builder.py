@@ -206,6 +206,8 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
                           total_frames=cfg.env.total_frames, device=device,
                           init_random_frames=cfg.env.init_random_frames,
                           auto_register_policy_transforms=True)
+    if hasattr(rp.acting, "reset_share"):  # the collector's probe call acted in no episode
+        rp.acting.reset_share()
 
     # 6. The Trainer: stepper, then the hooks in the order they act on a batch
     stepper = make_stepper(cfg, parts, replay)
