@@ -328,14 +328,16 @@ class ProposalTurnsHook(TrainerHookBase):
     into checkpoints with this hook.
 
     Examples:
-        >>> from rlshape.objectives.proposals import ProposalPolicy
-        >>> acting = ProposalPolicy.__new__(ProposalPolicy)
-        >>> acting.reference_turn = True
+        >>> from types import SimpleNamespace
+        >>> acting = SimpleNamespace(reference_turn=True)
+        >>> acting.next_turn = lambda: setattr(acting, "reference_turn", not acting.reference_turn)
         >>> hook = ProposalTurnsHook(acting)
         >>> hook(); acting.reference_turn
         False
         >>> hook.state_dict()
         {'reference_turn': False}
+        >>> hook.load_state_dict({"reference_turn": True}); acting.reference_turn
+        True
     """
 
     def __init__(self, acting: Any) -> None:
