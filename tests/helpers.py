@@ -1,7 +1,9 @@
 """Small hand-checkable modules shared by the tests."""
 from __future__ import annotations
 
+import hashlib
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -96,3 +98,14 @@ def load_benchmark(name: str):
     module = sys.modules[stem] = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def point_latest_at(checkpoints: Path, step: int) -> str:
+    """Make ``checkpoints/latest.json`` name the checkpoint at ``step`` env steps, with
+    its checksum as :func:`rlshape.trainers.checkpoint.save_checkpoint` records it (a
+    run stopped right after that checkpoint); returns the checkpoint's name."""
+    name = f"step_{step:09d}"
+    digest = hashlib.sha256((checkpoints / name / "checksums.json").read_bytes()).hexdigest()
+    (checkpoints / "latest.json").write_text(json.dumps(
+        {"name": name, "step": step, "checksums_sha256": digest}))
+    return name

@@ -17,6 +17,7 @@ import pytest
 import torch
 
 from helpers import load_benchmark as load
+from helpers import point_latest_at
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
@@ -163,17 +164,13 @@ def test_harness_resumes_an_interrupted_cell_from_its_checkpoint(tmp_path):
     removed, latest.json pointing at step 200) continues from that checkpoint
     when the same command is run again: its step-0 row is the one it had, and the
     run ends at the budget. harness.json records the commit the cells ran from."""
-    import hashlib
-
     harness(tmp_path, "--methods", "td3", "--checkpoint-every", "200", "--no-report")
     cell = tmp_path / "runs" / "reach2d" / "optimal" / "td3" / "seed0"
     ckpts = cell / "checkpoints"
     assert "step_000000200" in [p.name for p in ckpts.glob("step_*")]  # (none at the end)
     first_row = report.read_metrics(cell / "metrics.csv")[0]
     (cell / "summary.json").unlink()
-    digest = hashlib.sha256((ckpts / "step_000000200" / "checksums.json").read_bytes()).hexdigest()
-    (ckpts / "latest.json").write_text(json.dumps(
-        {"name": "step_000000200", "step": 200, "checksums_sha256": digest}))
+    point_latest_at(ckpts, 200)
     proc = harness(tmp_path, "--methods", "td3", "--checkpoint-every", "200", "--no-report")
     assert "1 cells (0 already done)" in proc.stdout
     log = (tmp_path / "logs" / "multirun.log").read_text()

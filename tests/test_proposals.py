@@ -21,7 +21,7 @@ from rlshape.runs import validate_config
 from rlshape.trainers.options import critic_start, use_proposal, use_return_bound
 from rlshape.trainers.hooks import ReferenceProposalHook
 
-from helpers import linear_potential
+from helpers import linear_potential, point_latest_at
 from test_torchrl_parity import ACT, OBS, SPEC, make_data, make_nets
 
 GAMMA, K = 0.9, 0.5
@@ -525,9 +525,6 @@ def test_turns_rule_acts_whole_batches_by_one_policy_and_evaluates_pi(tmp_path):
     """``rule="turns"``: while it is π_ref's turn every state gets π_ref(s) (and counts
     as π_ref's), in π's turn every state gets π(s); after the hand-over π acts whatever
     the turn. The recipe flips the turn after each collected batch and evaluates π."""
-    import hashlib
-    import json
-
     from rlshape.trainers.hooks import ProposalTurnsHook
     from test_trainers import build, metrics
 
@@ -566,10 +563,7 @@ def test_turns_rule_acts_whole_batches_by_one_policy_and_evaluates_pi(tmp_path):
     # each row counts the batch it is evaluated before: π_ref's, π's, π_ref's
     assert shares[:3] == [1.0, 0.0, 1.0], shares
     # resumed after the first batch, the run goes on with π's turn
-    ckpts = tmp_path / "checkpoints"
-    digest = hashlib.sha256((ckpts / "step_000000200" / "checksums.json").read_bytes())
-    (ckpts / "latest.json").write_text(json.dumps(
-        {"name": "step_000000200", "step": 200, "checksums_sha256": digest.hexdigest()}))
+    point_latest_at(tmp_path / "checkpoints", 200)
     (tmp_path / "summary.json").unlink()
     resumed = build(tmp_path, *opts, "resume=true")
     assert resumed.resumed_from.name == "step_000000200"
