@@ -61,6 +61,8 @@ experimental:            # measured options that are off by default and not in t
   critic_warmup: 0       # critic-only updates before the actor starts learning
   critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD)
   return_bound: none     # demos: the critic target is raised to the demo transition's discounted return, a lower bound on Q* (He et al. 2017), needs td3.demo_critic_fraction > 0; none: TD3's target; auto: demos for shaped methods with BC-init
+  bc_anchor: null        # TD3 + potential: weight w₀ of a BC term w_t·‖π(s_d) − a_d‖² added to the actor objective, w_t falling linearly to 0 at bc_anchor_until (benchmarks/results/mw_hammer_early); null = off (the thesis)
+  bc_anchor_until: null  # env step where w_t reaches 0; null = td3.proposal_until, else env.total_frames
 
 bc:
   epochs: 2000           # BC pre-training of the actor (§4.4.3, Appendix A: 2000); 0 disables it

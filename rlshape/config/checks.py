@@ -125,6 +125,8 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "experimental.floor_margin": optional(at_least_zero()),
     "experimental.distill": flag(), "experimental.critic_warmup": count(0),
     "experimental.critic_layer_norm": flag(),
+    "experimental.bc_anchor": optional(at_least_zero()),
+    "experimental.bc_anchor_until": optional(count(1)),
     "bc.epochs": count(0), "bc.batch_size": count(1), "bc.lr": positive(),
     "bc.val_fraction": interval(0, 1, open_high=True), "bc.patience": count(1),
     "bc.only": flag(),
@@ -271,6 +273,11 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
                           or setting(cfg, "method.q_filter")):
         problems.append("method.bc_lambda / method.q_filter (TD3+BC(λ), eq 5.1) are TD3 "
                         "baselines; the SAC recipe has none")
+    if setting(cfg, "experimental.bc_anchor") and (
+            algo != "td3" or kind in (None, "none") or setting(cfg, "method.bc_lambda") is not None):
+        problems.append("experimental.bc_anchor (a decaying BC term in the shaped actor "
+                        "objective) needs TD3 with a potential (potential.kind=nf|gan) and no "
+                        "method.bc_lambda")
     proposal = section.get("proposal", "none") if algo == "td3" else "none"
     if proposal not in PROPOSALS:
         problems.append(f"td3.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")

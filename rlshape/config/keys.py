@@ -48,7 +48,8 @@ DEFAULTS: dict[str, Any] = {
     "experimental.negatives": None, "experimental.floor_margin": None,
     "experimental.compute_dtype": None, "experimental.distill": False,
     "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
-    "experimental.return_bound": "none", "td3.proposal_until": None,
+    "experimental.return_bound": "none", "experimental.bc_anchor": None,
+    "experimental.bc_anchor_until": None, "td3.proposal_until": None,
     "potential.flow_hidden": [256, 256], "potential.flow_transforms": 4, "env.num_envs": 1,
 }
 

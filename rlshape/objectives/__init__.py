@@ -4,7 +4,7 @@ from rlshape.objectives.diagnostics import actor_diagnostics
 from rlshape.objectives.bc import bc_mse_loss, bc_nll_loss, pretrain_bc
 from rlshape.objectives.fused_sac import FusedSACLoss
 from rlshape.objectives.fused_td3 import FusedTD3Loss
-from rlshape.objectives.hybrid import td3_bc_actor_loss
+from rlshape.objectives.hybrid import bc_anchored_actor_loss, td3_bc_actor_loss
 from rlshape.objectives.proposals import ProposalPolicy, ReferenceProposal
 from rlshape.objectives.shaping import (
     PotentialShapingLoss,
@@ -26,6 +26,7 @@ __all__ = [
     "bc_mse_loss",
     "bc_nll_loss",
     "td3_bc_actor_loss",
+    "bc_anchored_actor_loss",
     "actor_diagnostics",
     "ProposalPolicy",
     "ReferenceProposal",

@@ -7,6 +7,10 @@
 
 These bias the policy towards the demonstrations (the thesis's point of
 comparison); shaping (:class:`~rlshape.objectives.PotentialShapingLoss`) does not.
+
+* A BC anchor (not in the thesis; recipe key ``experimental.bc_anchor``):
+  ``J = J_actor + w_t·J_BC``, the shaped actor objective (eq 4.7) plus the BC term
+  with a weight that decays to 0, so the demonstrations hold the actor only early.
 """
 from __future__ import annotations
 
@@ -39,6 +43,55 @@ def td3_bc_actor_loss(
     if bc_lambda < 0:
         raise ValueError(f"bc_lambda must be >= 0, got {bc_lambda}")
     loss_td3, _ = loss.actor_loss(states)
+    loss_bc, keep = _bc_term(loss, demos, q_filter, action_key)
+    return bc_lambda * loss_td3 + loss_bc, {
+        "loss_td3": loss_td3.detach(), "loss_bc": loss_bc.detach(),
+        "q_filter_fraction": keep.mean().detach(),
+    }
+
+
+def bc_anchored_actor_loss(
+    loss: TD3Loss,
+    states: TensorDictBase,
+    demos: TensorDictBase | None,
+    *,
+    weight: float,
+    action_key: str = "action",
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """``J_actor(states) + w·J_BC(demos)``: the loss's own actor objective (for a
+    shaped loss ``−(Q̃ + k_t·Φ)`` at π(s), eq 4.7) plus the BC term of eq 4.13
+    with weight ``w``. At ``w = 0`` it is the actor loss alone (the BC term is
+    not evaluated, and ``demos`` may be ``None``).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from torchrl.objectives import TD3Loss
+        >>> from rlshape.models import make_critic, make_td3_actor
+        >>> spec = Bounded(-1.0, 1.0, shape=(2,))
+        >>> loss = TD3Loss(actor_network=make_td3_actor(3, spec, [8]),
+        ...                qvalue_network=make_critic(3, 2, [8]), action_spec=spec)
+        >>> states = TensorDict({"observation": torch.randn(4, 3)}, [4])
+        >>> demos = TensorDict({"observation": torch.randn(4, 3), "action": torch.zeros(4, 2)}, [4])
+        >>> total, parts = bc_anchored_actor_loss(loss, states, demos, weight=10.0)
+        >>> bool(torch.isclose(total, parts["loss_actor_rl"] + 10.0 * parts["loss_bc"]))
+        True
+    """
+    if not weight >= 0:
+        raise ValueError(f"the BC anchor's weight must be >= 0, got {weight}")
+    loss_actor, _ = loss.actor_loss(states)
+    if weight == 0:
+        return loss_actor, {"loss_actor_rl": loss_actor.detach()}
+    loss_bc, _ = _bc_term(loss, demos, False, action_key)
+    return loss_actor + weight * loss_bc, {
+        "loss_actor_rl": loss_actor.detach(), "loss_bc": loss_bc.detach()}
+
+
+def _bc_term(loss: TD3Loss, demos: TensorDictBase, q_filter: bool,
+             action_key: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """``mean ‖π(s_d) − a_d‖²`` over the demo pairs (eq 4.13), optionally only where
+    ``Q(s_d, a_d) > Q(s_d, π(s_d))`` (Q-filter); and the kept share's mask."""
     obs = demos.select(*loss.actor_network.in_keys)
     with loss.actor_network_params.to_module(loss.actor_network):
         pred = loss.actor_network(obs.clone()).get(action_key)
@@ -51,11 +104,7 @@ def td3_bc_actor_loss(
             q_pi = loss.qvalue_network(obs.clone().set(action_key, pred.detach()))
             key = loss.tensor_keys.state_action_value
             keep = (q_demo.get(key) > q_pi.get(key)).reshape(error.shape).to(error.dtype)
-    loss_bc = (error * keep).mean()
-    return bc_lambda * loss_td3 + loss_bc, {
-        "loss_td3": loss_td3.detach(), "loss_bc": loss_bc.detach(),
-        "q_filter_fraction": keep.mean().detach(),
-    }
+    return (error * keep).mean(), keep
 
 
-__all__ = ["td3_bc_actor_loss"]
+__all__ = ["td3_bc_actor_loss", "bc_anchored_actor_loss"]

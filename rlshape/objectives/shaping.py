@@ -228,6 +228,11 @@ class PotentialShapingLoss(LossHooks, LossModule):
         """Tell the loss the current step ``t`` at which ``scale(t)`` is read."""
         self._shared.step = int(step)
 
+    @property
+    def step(self) -> int:
+        """The step last given to :meth:`set_step` (0 before the first call)."""
+        return self._shared.step
+
     # -- keys ---------------------------------------------------------------------
     def filter_in_keys(self, keys: list) -> list:
         """The base loss's in_keys (they include Φ's inputs), less ``cache_key``:

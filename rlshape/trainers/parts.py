@@ -25,9 +25,11 @@ from rlshape.config import setting
 from rlshape.data import RETURN_BOUND_KEY, ShapingReplay
 from rlshape.models import (make_critic, make_exploration_policy, make_sac_actor, make_td3_actor,
                             observation_stats, pessimistic_value)
-from rlshape.objectives import FusedSACLoss, FusedTD3Loss, PotentialShapingLoss, td3_bc_actor_loss
+from rlshape.objectives import (FusedSACLoss, FusedTD3Loss, PotentialShapingLoss,
+                                bc_anchored_actor_loss, td3_bc_actor_loss)
 from rlshape.objectives.proposals import ProposalPolicy, ReferenceProposal
 from rlshape.optim import SoftUpdate, make_adam
+from rlshape.schedules import LinearDecaySchedule
 from rlshape.trainers.options import (actor_learning_rate, critic_start, target_update_mode,
                                       use_proposal, use_return_bound)
 from rlshape.trainers.steppers import ShapingSACStepper, ShapingTD3Stepper
@@ -165,6 +167,16 @@ def make_replay_and_policy(cfg: Any, loss: Any, actor: Any, potential: Any, demo
     return ReplayParts(replay, acting, reference, policy)
 
 
+def bc_anchor_schedule(cfg: Any) -> LinearDecaySchedule:
+    """The BC anchor's weight: ``experimental.bc_anchor`` at env step 0, linearly to 0
+    at ``experimental.bc_anchor_until`` (default: ``td3.proposal_until``, else the
+    run's ``env.total_frames``)."""
+    until = (setting(cfg, "experimental.bc_anchor_until") or setting(cfg, "td3.proposal_until")
+             or cfg.env.total_frames)
+    return LinearDecaySchedule(float(setting(cfg, "experimental.bc_anchor")), start=0,
+                               window=int(until))
+
+
 def make_stepper(cfg: Any, parts: LossParts, replay: ShapingReplay) -> Any:
     """TD3: ``ShapingTD3Stepper`` with the policy delay, the critic warm-up, the
     TD3+BC(λ) / Q-filter actor objective (eq 5.1) on hybrid runs and the target
@@ -183,6 +195,13 @@ def make_stepper(cfg: Any, parts: LossParts, replay: ShapingReplay) -> Any:
             return td3_bc_actor_loss(loss, states, replay.sample_demos(),
                                      bc_lambda=setting(cfg, "method.bc_lambda"),
                                      q_filter=setting(cfg, "method.q_filter"))
+    if setting(cfg, "experimental.bc_anchor"):  # J_actor + w_t·J_BC, w_t → 0 (hybrid.py)
+        weight = bc_anchor_schedule(cfg)
+
+        def objective(states):
+            w = weight(loss.step)
+            return bc_anchored_actor_loss(loss, states, replay.sample_demos() if w > 0 else None,
+                                          weight=w)
     per_step = target_update_mode(cfg, section) == "step"
     return ShapingTD3Stepper(
         loss, parts.optim_actor, parts.optim_critic, policy_delay=section.policy_delay,
