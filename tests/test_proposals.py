@@ -1,4 +1,4 @@
-"""Action proposals from a frozen BC actor (IBRL; rlshape.objectives.proposals).
+"""Action proposals from a frozen BC actor (IBRL; rlshape.models.proposals).
 
 Checked against the definitions directly, with the networks' own modules:
 * acting: a = argmax over {π(s), π_ref(s)} of min_i (Q̃_i + k·Φ)(s, a);
@@ -16,7 +16,8 @@ from torch import nn
 from torchrl.modules import MLP
 from torchrl.objectives import TD3Loss
 
-from rlshape.objectives import FusedTD3Loss, PotentialShapingLoss, ProposalPolicy, ReferenceProposal
+from rlshape.models import ProposalPolicy, ReferenceProposal
+from rlshape.objectives import FusedTD3Loss, PotentialShapingLoss
 from rlshape.runs import validate_config
 from rlshape.trainers.options import critic_start, use_proposal, use_return_bound
 from rlshape.trainers.hooks import ReferenceProposalHook

@@ -27,7 +27,7 @@ from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 
 from rlshape.evaluation import evaluate
-from rlshape.objectives import ProposalPolicy
+from rlshape.models import ProposalPolicy
 from rlshape.trainers import make_shaping_trainer
 from rlshape.trainers.checkpoint import load_checkpoint
 

@@ -29,7 +29,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from rlshape.objectives import ProposalPolicy  # noqa: E402
+from rlshape.models import ProposalPolicy  # noqa: E402
 from rlshape.trainers import make_shaping_trainer  # noqa: E402
 
 

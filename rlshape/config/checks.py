@@ -223,7 +223,7 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     choices, and the TD3-only options are not set for SAC.
     """
     from rlshape.envs import TASK_NAMES
-    from rlshape.objectives.proposals import PROPOSALS, SELECTION_RULES
+    from rlshape.models.proposals import PROPOSALS, SELECTION_RULES
     from rlshape.potentials.autoscale import AUTO_SCALE_RULES
 
     problems = range_problems(cfg)

@@ -138,10 +138,10 @@ class FusedTD3:
                              "MLP actor and critic); this loss runs TorchRL's own code")
         object.__setattr__(self, "return_bound_key", key)
 
-    # -- action proposals (rlshape.objectives.proposals) ------------------------------
+    # -- action proposals (rlshape.models.proposals) ------------------------------
     def set_bootstrap_proposal(self, proposal: Callable[[Tensor], Tensor] | None) -> None:
         """Let ``proposal(s') -> a'`` (e.g. a frozen BC actor,
-        :class:`~rlshape.objectives.proposals.ReferenceProposal`) compete with the
+        :class:`~rlshape.models.proposals.ReferenceProposal`) compete with the
         target actor in the bootstrap: ``max(min_i Q'_tot,i(s', π'(s')+ε),
         min_i Q'_tot,i(s', proposal(s')))`` (IBRL). ``None`` restores TD3's target.
         Needs the fused update (``fused=True`` and networks it covers)."""

@@ -247,7 +247,7 @@ class BCPretrainHook(TrainerHookBase):
 
 class ReferenceProposalHook(TrainerHookBase):
     """At the Trainer's ``setup`` (after BC pre-training), copy the actor into the
-    frozen :class:`~rlshape.objectives.proposals.ReferenceProposal`, once; its
+    frozen :class:`~rlshape.models.proposals.ReferenceProposal`, once; its
     weights are checkpointed with this hook, so a resumed run keeps its reference.
 
     With ``replay`` and ``loss`` (a TD3 loss with this bootstrap proposal), the
@@ -282,7 +282,7 @@ class ReferenceProposalHook(TrainerHookBase):
 
 class ProposalHandoverHook(TrainerHookBase):
     """Hand the acting over to π alone once ``at_frames`` env steps are collected
-    (:meth:`~rlshape.objectives.proposals.ProposalPolicy.hand_over`; recipe key
+    (:meth:`~rlshape.models.proposals.ProposalPolicy.hand_over`; recipe key
     ``td3.proposal_until``). Checked before each batch's updates, so the next batch
     and every later evaluation act with π; stateless, as a resumed run re-derives it
     from the Trainer's frame count.
@@ -323,7 +323,7 @@ class ProposalHandoverHook(TrainerHookBase):
 
 class ProposalTurnsHook(TrainerHookBase):
     """``td3.proposal_rule=turns``: after each collected batch's updates, hand the
-    acting to the other policy (:meth:`~rlshape.objectives.proposals.ProposalPolicy.next_turn`),
+    acting to the other policy (:meth:`~rlshape.models.proposals.ProposalPolicy.next_turn`),
     so whole batches are acted by π_ref and by π in turn. Whose turn it is goes
     into checkpoints with this hook.
 

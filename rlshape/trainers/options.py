@@ -1,6 +1,6 @@
 """The TD3 recipe options that go beyond the thesis, and what their ``auto`` means.
 
-A frozen copy of the BC actor kept as a reference (:mod:`rlshape.objectives.proposals`)
+A frozen copy of the BC actor kept as a reference (:mod:`rlshape.models.proposals`)
 is the lever that holds the demonstrator's competence while the critic learns; three
 companions make the critic informative before the actor moves. ``auto`` turns the
 reference on for a *shaped, BC-initialised* TD3 run (a potential, ``bc.epochs > 0``,

@@ -27,7 +27,7 @@ from rlshape.models import (make_critic, make_exploration_policy, make_sac_actor
                             observation_stats, pessimistic_value)
 from rlshape.objectives import (FusedSACLoss, FusedTD3Loss, PotentialShapingLoss,
                                 bc_anchored_actor_loss, td3_bc_actor_loss)
-from rlshape.objectives.proposals import ProposalPolicy, ReferenceProposal
+from rlshape.models.proposals import ProposalPolicy, ReferenceProposal
 from rlshape.optim import SoftUpdate, make_adam
 from rlshape.schedules import LinearDecaySchedule
 from rlshape.trainers.options import (actor_learning_rate, critic_start, target_update_mode,

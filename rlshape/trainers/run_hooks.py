@@ -20,7 +20,7 @@ import torch
 from rlshape.config import setting
 from rlshape.evaluation import evaluate
 from rlshape.objectives import actor_diagnostics, pretrain_bc
-from rlshape.objectives.proposals import ProposalPolicy
+from rlshape.models.proposals import ProposalPolicy
 from rlshape.trainers.checkpoint import CheckpointHook
 from rlshape.trainers.hooks import (
     BCPretrainHook,

@@ -2,7 +2,7 @@
 # TD3 + shaping with a GAN potential (eq 4.2) and the BC actor kept as a reference
 # (not in the thesis): a frozen copy of the BC actor proposes an action beside π's in
 # acting, evaluation and the bootstrap target, chosen where the critics are confident
-# (rlshape.objectives.proposals); the critic starts at −1/(1−γ); the actor learns 10×
+# (rlshape.models.proposals); the critic starts at −1/(1−γ); the actor learns 10×
 # slower and the targets follow every actor update, so the critic is informative
 # before the actor moves. Measured on the robot tasks: benchmarks/results/robot_collapse.
 # The TD3 recipe's defaults (td3.*=auto) resolve to the same settings for shaping_gan;

@@ -20,7 +20,7 @@ actor's, and the critic decides between them by the *total* value
   π_ref and by π in turn (:class:`~rlshape.trainers.hooks.ProposalTurnsHook`), and
   π alone is evaluated;
 * bootstrap target (eq 4.6): ``ỹ = r − k·Φ(s,a) + γ(1−term)·max_{a' ∈ {π'(s')+ε,
-  π_ref(s')}} min_i Q'_tot,i(s', a')`` (:meth:`FusedTD3.set_bootstrap_proposal`).
+  π_ref(s')}} min_i Q'_tot,i(s', a')`` (:meth:`rlshape.objectives.fused_td3.FusedTD3.set_bootstrap_proposal`).
 
 The RL actor's own loss is unchanged (eq 4.7). :meth:`ProposalPolicy.hand_over` ends
 the competition in acting and evaluation: from then on π acts alone, as the thesis's
