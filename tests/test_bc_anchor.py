@@ -69,6 +69,7 @@ def test_weight_falls_linearly_to_zero_at_the_window_end_and_the_recipe_uses_it(
     (["experimental.bc_anchor=5", "potential.kind=none"], "needs TD3 with a potential"),
     (["experimental.bc_anchor=5", "method.bc_lambda=0.1"], "no method.bc_lambda"),
     (["experimental.bc_anchor=5", "experimental.bc_anchor_until=0"], "bc_anchor_until"),
+    (["experimental.bc_anchor=5", "td3.demo_batch_size=0"], "demo_batch_size must be > 0"),
 ])
 def test_config_refuses_an_anchor_it_cannot_apply(override, message):
     from test_trainers import TINY, compose

@@ -278,6 +278,9 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
         problems.append("experimental.bc_anchor (a decaying BC term in the shaped actor "
                         "objective) needs TD3 with a potential (potential.kind=nf|gan) and no "
                         "method.bc_lambda")
+    elif setting(cfg, "experimental.bc_anchor") and _integer(batch) and batch == 0:
+        problems.append("experimental.bc_anchor draws its demo pairs from the actor's demo "
+                        f"batch: {algo}.demo_batch_size must be > 0")
     proposal = section.get("proposal", "none") if algo == "td3" else "none"
     if proposal not in PROPOSALS:
         problems.append(f"td3.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")

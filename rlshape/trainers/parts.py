@@ -179,7 +179,8 @@ def bc_anchor_schedule(cfg: Any) -> LinearDecaySchedule:
 
 def make_stepper(cfg: Any, parts: LossParts, replay: ShapingReplay) -> Any:
     """TD3: ``ShapingTD3Stepper`` with the policy delay, the critic warm-up, the
-    TD3+BC(λ) / Q-filter actor objective (eq 5.1) on hybrid runs and the target
+    TD3+BC(λ) / Q-filter actor objective (eq 5.1) on hybrid runs, the decaying BC
+    anchor (``experimental.bc_anchor``, :func:`bc_anchor_schedule`) and the target
     update after each actor update in ``td3.target_update=step`` mode. SAC:
     ``ShapingSACStepper`` (α learned unless fixed)."""
     algo, section = algorithm(cfg)
