@@ -362,3 +362,16 @@ def test_probe_table_shows_the_options_the_probes_vary(tmp_path):
     assert lines[2].startswith("| a | reach2d | 0 | 0.0 | 0.8 0.2 0.4 | 0.30 | 200 | -6.0 |")
     assert lines[3].startswith("| b | reach2d | 0 | 1.0 | 0.8 1.0 0.7 | 0.85 | 200 | -3.0 |")
     assert (tmp_path / "out" / "probes.png").exists() and (tmp_path / "out" / "a.csv").exists()
+    # a probe's run folder keeps its config in summary.json instead of .hydra/
+    probe = tmp_path / "c"
+    probe.mkdir()
+    (probe / "summary.json").write_text(json.dumps({"config": {
+        "seed": 1, "env": {"name": "mw-hammer"}, "experimental": {"bc_anchor": 10.0}}}))
+    (probe / "metrics.csv").write_text("step,eval_success,eval_return\n0,0.5,-100\n15000,1.0,-50\n")
+    probe_table.main([str(runs[0]), str(probe), "--out", str(tmp_path / "out2")])
+    lines = (tmp_path / "out2" / "probes.md").read_text().splitlines()
+    assert "experimental.bc_anchor" in lines[0]
+    assert lines[3].startswith("| c | mw-hammer | 1 |") and "| 10.0 |" in lines[3]
+    assert "bc_anchor: 10.0" in (tmp_path / "out2" / "c.config.yaml").read_text()
+    with pytest.raises(SystemExit, match="neither .hydra/config.yaml nor summary.json"):
+        probe_table.main([str(tmp_path / "out"), "--out", str(tmp_path / "out3")])

@@ -3,7 +3,7 @@
     python benchmarks/ad_hoc/probe_table.py RUN_DIR [RUN_DIR ...] --out benchmarks/results/<name>
 
 For each run folder (a ``recipes/td3_shaping.py`` output with ``metrics.csv`` and
-``.hydra/``) it copies ``metrics.csv`` and the resolved config to
+``.hydra/``, or a probe's run folder whose ``summary.json`` holds the config) it copies ``metrics.csv`` and the resolved config to
 ``<out>/<run>.csv`` / ``<out>/<run>.config.yaml``, and writes ``<out>/probes.md``:
 the task, the options that the probes vary (those of :data:`OPTIONS` whose value
 differs between the runs, read from the resolved config, so a row says what actually
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import shutil
 from pathlib import Path
 
@@ -25,7 +26,8 @@ OPTIONS = ["potential.kind", "bc.epochs", "td3.proposal", "td3.proposal_rule",
            "td3.proposal_margin", "td3.critic_init", "td3.return_bound",
            "experimental.return_bound", "td3.calibration", "td3.target_update",
            "td3.actor_lr", "potential.observation_smoothing", "potential.auto_scale.gradient",
-           "td3.bc_lambda", "method.bc_lambda"]
+           "td3.bc_lambda", "method.bc_lambda", "experimental.bc_anchor",
+           "experimental.bc_anchor_until", "experimental.critic_layer_norm"]
 
 
 def _get(cfg: dict, dotted: str):
@@ -42,10 +44,20 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+def _config(run: Path) -> dict:
+    """The run's resolved config: hydra's copy, else the one in ``summary.json``."""
+    if (run / ".hydra" / "config.yaml").exists():
+        return yaml.safe_load((run / ".hydra" / "config.yaml").read_text())
+    return json.loads((run / "summary.json").read_text())["config"]
+
+
 def summarise(run: Path, out: Path) -> dict:
-    cfg = yaml.safe_load((run / ".hydra" / "config.yaml").read_text())
+    cfg = _config(run)
     shutil.copy(run / "metrics.csv", out / f"{run.name}.csv")
-    shutil.copy(run / ".hydra" / "config.yaml", out / f"{run.name}.config.yaml")
+    if (run / ".hydra" / "config.yaml").exists():
+        shutil.copy(run / ".hydra" / "config.yaml", out / f"{run.name}.config.yaml")
+    else:
+        (out / f"{run.name}.config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     rows = _rows(run / "metrics.csv")
     last = rows[-1]
     return {
@@ -116,10 +128,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    missing = [r for r in args.runs if not (r / "metrics.csv").exists()
-               or not (r / ".hydra" / "config.yaml").exists()]
+    missing = [r for r in args.runs if not (r / "metrics.csv").exists() or not (
+        (r / ".hydra" / "config.yaml").exists() or (r / "summary.json").exists())]
     if missing:
-        raise SystemExit(f"not recipe run folders (no metrics.csv or .hydra/config.yaml): "
+        raise SystemExit(f"not recipe run folders (no metrics.csv, or neither "
+                         f".hydra/config.yaml nor summary.json): "
                          f"{', '.join(map(str, missing))}")
     entries = [summarise(r, args.out) for r in args.runs]
     print(write_table(entries, args.out).read_text())
