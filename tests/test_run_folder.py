@@ -168,6 +168,8 @@ def test_a_checkpoint_recorded_in_the_old_flat_layout_resumes(tmp_path):
         head, _, name = flat.rpartition(".")
         if flat != "potential.distill":  # a hidden `+` key then: absent from old configs
             old[head][name] = value
+    for key in ("bc_anchor", "bc_anchor_until"):  # newer keys: absent from old configs
+        del old["experimental"][key]
     assert [old.pop("experimental"), old.pop("method"), old["potential"].pop("fit"),
             old["potential"].pop("auto_scale")] == [{}] * 4  # every grouped key has an old place
     (tmp_path / RUN_CONFIG).write_text(json.dumps(old))
