@@ -44,20 +44,15 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
-def _config(run: Path) -> dict:
-    """The run's resolved config: hydra's copy, else the one in ``summary.json``."""
-    if (run / ".hydra" / "config.yaml").exists():
-        return yaml.safe_load((run / ".hydra" / "config.yaml").read_text())
-    return json.loads((run / "summary.json").read_text())["config"]
-
-
 def summarise(run: Path, out: Path) -> dict:
-    cfg = _config(run)
     shutil.copy(run / "metrics.csv", out / f"{run.name}.csv")
-    if (run / ".hydra" / "config.yaml").exists():
-        shutil.copy(run / ".hydra" / "config.yaml", out / f"{run.name}.config.yaml")
-    else:
-        (out / f"{run.name}.config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    hydra, copy = run / ".hydra" / "config.yaml", out / f"{run.name}.config.yaml"
+    if hydra.exists():  # the recipe's resolved config
+        cfg = yaml.safe_load(hydra.read_text())
+        shutil.copy(hydra, copy)
+    else:  # a probe's run folder: the config is in summary.json
+        cfg = json.loads((run / "summary.json").read_text())["config"]
+        copy.write_text(yaml.safe_dump(cfg, sort_keys=False))
     rows = _rows(run / "metrics.csv")
     last = rows[-1]
     return {

@@ -273,12 +273,13 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
                           or setting(cfg, "method.q_filter")):
         problems.append("method.bc_lambda / method.q_filter (TD3+BC(λ), eq 5.1) are TD3 "
                         "baselines; the SAC recipe has none")
-    if setting(cfg, "experimental.bc_anchor") and (
-            algo != "td3" or kind in (None, "none") or setting(cfg, "method.bc_lambda") is not None):
+    anchor = setting(cfg, "experimental.bc_anchor")
+    if anchor and (algo != "td3" or kind in (None, "none")
+                   or setting(cfg, "method.bc_lambda") is not None):
         problems.append("experimental.bc_anchor (a decaying BC term in the shaped actor "
                         "objective) needs TD3 with a potential (potential.kind=nf|gan) and no "
                         "method.bc_lambda")
-    elif setting(cfg, "experimental.bc_anchor") and _integer(batch) and batch == 0:
+    elif anchor and _integer(batch) and batch == 0:
         problems.append("experimental.bc_anchor draws its demo pairs from the actor's demo "
                         f"batch: {algo}.demo_batch_size must be > 0")
     proposal = section.get("proposal", "none") if algo == "td3" else "none"

@@ -196,7 +196,7 @@ def make_stepper(cfg: Any, parts: LossParts, replay: ShapingReplay) -> Any:
             return td3_bc_actor_loss(loss, states, replay.sample_demos(),
                                      bc_lambda=setting(cfg, "method.bc_lambda"),
                                      q_filter=setting(cfg, "method.q_filter"))
-    if setting(cfg, "experimental.bc_anchor"):  # J_actor + w_t·J_BC, w_t → 0 (hybrid.py)
+    elif setting(cfg, "experimental.bc_anchor"):  # J_actor + w_t·J_BC, w_t → 0 (hybrid.py)
         weight = bc_anchor_schedule(cfg)
 
         def objective(states):
