@@ -254,3 +254,30 @@ def test_recipes_train_from_a_minari_dataset(tmp_path):
     assert run.demo_source["episodes"] == 2
     with pytest.raises(ValueError, match="give one source"):
         build(tmp_path / "run2", f"demos.minari={tmp_path}", f"demos.path={tmp_path}")
+
+
+@pytest.mark.parametrize("task", ["peg2d", "mw-button-press"])
+def test_robot_envs_refuse_non_finite_and_wrong_size_actions_by_name(task):
+    # gymnasium-robotics and MetaWorld pass a NaN action into MuJoCo silently, and
+    # name a wrong size only vaguely; the task's env refuses both before the step
+    from rlshape.envs import make_env
+
+    env, fresh = make_env(task, seed=0), make_env(task, seed=0)
+    td, td_fresh = env.reset(), fresh.reset()
+    with pytest.raises(ValueError, match="non-finite .*1 of its 4 entries"):
+        env.step(td.clone().set("action", torch.tensor([0.0, float("nan"), 0.0, 0.0])))
+    with pytest.raises(ValueError, match="expects actions of size 4, got shape \\(5,\\)"):
+        env.step(td.clone().set("action", torch.zeros(5)))
+    # nothing reached the simulator: the next valid step (outside the box: clipped by
+    # the task, as before) lands where a fresh env's does
+    action = torch.tensor([3.0, -3.0, 0.5, 0.0])
+    out = env.step(td.set("action", action))["next", "observation"]
+    expected = fresh.step(td_fresh.set("action", action))["next", "observation"]
+    assert torch.isfinite(out).all() and torch.equal(out, expected)
+
+
+def test_expert_demos_refuse_a_negative_noise():
+    from rlshape.envs import expert_demos
+
+    with pytest.raises(ValueError, match="noise .* must be >= 0, got -0.1"):
+        expert_demos("reach2d", 2, noise=-0.1)

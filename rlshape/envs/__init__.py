@@ -133,6 +133,8 @@ def expert_demos(
         )
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    if not noise >= 0:  # NaN too
+        raise ValueError(f"noise (the std of the action noise) must be >= 0, got {noise}")
     module, bound = _task_module(name)
     return module.expert_demos(
         num_episodes, quality=quality, noise=noise, seed=seed, **{**bound, **kwargs}

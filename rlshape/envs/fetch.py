@@ -138,7 +138,7 @@ def make(
         return SelectObservation(gym_env, key=keys)
 
     return wrap_gym(vector_env(one, num_envs), horizon=horizon, success_info_key="is_success",
-                    device=device, seed=seed)
+                    device=device, seed=seed, name="Fetch PickAndPlace")
 
 
 def expert_action(obs: np.ndarray, quality: str = "optimal", goal=GOAL) -> np.ndarray:

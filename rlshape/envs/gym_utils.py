@@ -4,6 +4,7 @@ Every robotics task is built the same way::
 
     gym env  ->  (gym-level observation selection, float32)  ->  GymWrapper
              ->  SuccessInfoReader  (info["success"/"is_success"] -> "is_success")
+             ->  ActionCheck  (a NaN/inf action or one of the wrong size: ValueError)
              ->  StepCounter(horizon)  (truncation, TorchRL transform)
              ->  SparseSuccessReward   (reward = is_success - 1, TorchRL transform)
 
@@ -104,6 +105,45 @@ class SparseSuccessReward(Transform):
         return reward_spec
 
 
+class ActionCheck(Transform):
+    """Refuse an action of the wrong size, or with NaN/inf entries, before it reaches
+    the simulator.
+
+    Why: gymnasium-robotics reports a wrong size as ``"Action dimension mismatch"``
+    and MetaWorld as a bare ``AssertionError``, and both pass a NaN action into
+    MuJoCo, whose state (and every later observation stored in the replay buffer)
+    then turns NaN without an error. Actions outside the box are not refused: the
+    simulators clip them to ``[-1, 1]``, as the tasks define.
+
+    Args:
+        task: the task's name, for the messages.
+        action_dim: the size of one action.
+    """
+
+    def __init__(self, task: str, action_dim: int, action_key: str = "action") -> None:
+        super().__init__(in_keys=[], out_keys=[])
+        self.task, self.action_dim, self.action_key = task, int(action_dim), action_key
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(self.action_key, None)
+        if action is None:
+            raise KeyError(f"{self.task}: the step's input has no {self.action_key!r} entry")
+        if action.shape[-1:] != (self.action_dim,):
+            raise ValueError(f"{self.task} expects actions of size {self.action_dim}, got "
+                             f"shape {tuple(action.shape)}")
+        if not torch.isfinite(action).all():
+            bad = int((~torch.isfinite(action)).sum())
+            raise ValueError(f"{self.task} received a non-finite (NaN/inf) action: {bad} of "
+                             f"its {action.numel()} entries (shape {tuple(action.shape)})")
+        return tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return tensordict_reset
+
+
 class SelectObservation(gym.ObservationWrapper):
     """Gym-level observation selection: ``obs[key]`` (dict obs; a sequence of keys
     is concatenated in that order) then ``[..., indices]``.
@@ -151,12 +191,19 @@ def wrap_gym(
     success_info_key: str,
     device: torch.device | str = "cpu",
     seed: int | None = None,
+    name: str | None = None,
 ) -> TransformedEnv:
     """Wrap a (float32-observation) gym env, or a :func:`vector_env` of them, into
-    the project's sparse TorchRL task (batch size ``[]``, or ``[num_envs]``)."""
+    the project's sparse TorchRL task (batch size ``[]``, or ``[num_envs]``);
+    ``name`` (default: the gym env's id) appears in :class:`ActionCheck`'s errors."""
+    if name is None:
+        spec = getattr(gym_env, "spec", None) or getattr(
+            next(iter(getattr(gym_env, "envs", [])), None), "spec", None)
+        name = getattr(spec, "id", None) or type(gym_env.unwrapped).__name__
     env = GymWrapper(gym_env, device=device)
     env.set_info_dict_reader(SuccessInfoReader(success_info_key, batch_size=env.batch_size))
-    env = TransformedEnv(env, Compose(StepCounter(max_steps=horizon), SparseSuccessReward()))
+    env = TransformedEnv(env, Compose(ActionCheck(name, env.action_spec.shape[-1]),
+                                      StepCounter(max_steps=horizon), SparseSuccessReward()))
     if seed is not None:
         env.set_seed(seed)
     return env

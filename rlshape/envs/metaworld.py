@@ -93,7 +93,7 @@ def make(
         SeedOnReset(gym_env), indices=REDUCED_INDICES if obs == "reduced" else None
     )
     return wrap_gym(gym_env, horizon=horizon, success_info_key="success",
-                    device=device, seed=seed)
+                    device=device, seed=seed, name=f"MetaWorld {task}")
 
 
 def scripted_policy(task: str):

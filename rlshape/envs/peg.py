@@ -329,7 +329,8 @@ def make(
     gym_env = vector_env(lambda: PegInsertionGymEnv(planar=planar, start_noise=start_noise),
                          num_envs)
     return wrap_gym(gym_env, horizon=horizon, success_info_key="is_success",
-                    device=device, seed=seed)
+                    device=device, seed=seed,
+                    name="PegInsertion-2D" if planar else "PegInsertion")
 
 
 __all__ = ["make", "START_NOISE", "PegInsertionGymEnv", "PegFetchEnv", "GOAL",
