@@ -110,10 +110,11 @@ class ActionCheck(Transform):
     the simulator.
 
     Why: gymnasium-robotics reports a wrong size as ``"Action dimension mismatch"``
-    and MetaWorld as a bare ``AssertionError``, and both pass a NaN action into
-    MuJoCo, whose state (and every later observation stored in the replay buffer)
-    then turns NaN without an error. Actions outside the box are not refused: the
-    simulators clip them to ``[-1, 1]``, as the tasks define.
+    and MetaWorld as a bare ``AssertionError``, and both pass a NaN action on to
+    MuJoCo, which only writes "the simulation is unstable" to ``MUJOCO_LOG.TXT``
+    and resets its state in the middle of the episode, so the run learns from a
+    transition that never happened. Actions outside the box are not refused: the
+    tasks clip them to ``[-1, 1]``, as they define.
 
     Args:
         task: the task's name, for the messages.
@@ -121,13 +122,11 @@ class ActionCheck(Transform):
     """
 
     def __init__(self, task: str, action_dim: int, action_key: str = "action") -> None:
-        super().__init__(in_keys=[], out_keys=[])
-        self.task, self.action_dim, self.action_key = task, int(action_dim), action_key
+        super().__init__(in_keys=[], out_keys=[], in_keys_inv=[action_key],
+                         out_keys_inv=[action_key])
+        self.task, self.action_dim = task, int(action_dim)
 
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(self.action_key, None)
-        if action is None:
-            raise KeyError(f"{self.task}: the step's input has no {self.action_key!r} entry")
+    def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
         if action.shape[-1:] != (self.action_dim,):
             raise ValueError(f"{self.task} expects actions of size {self.action_dim}, got "
                              f"shape {tuple(action.shape)}")
@@ -135,13 +134,7 @@ class ActionCheck(Transform):
             bad = int((~torch.isfinite(action)).sum())
             raise ValueError(f"{self.task} received a non-finite (NaN/inf) action: {bad} of "
                              f"its {action.numel()} entries (shape {tuple(action.shape)})")
-        return tensordict
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return next_tensordict
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return tensordict_reset
+        return action
 
 
 class SelectObservation(gym.ObservationWrapper):

@@ -210,6 +210,24 @@ class CheckpointHook(TrainerHookBase):
         on_signal: catch SIGINT / SIGTERM (default) or leave them alone.
         extras: ``extras(stage)`` adds files to each checkpoint before it is
             checksummed (:func:`save_checkpoint`).
+
+    Examples:
+        Where it plugs into a Trainer (``every`` counts env steps):
+
+        >>> from types import SimpleNamespace
+        >>> trainer = SimpleNamespace(register_op=lambda stage, op: print(stage),
+        ...                           register_module=lambda name, module: print(name))
+        >>> hook = CheckpointHook("runs/demo/checkpoints", every=4000, keep=2)
+        >>> hook.register(trainer)
+        setup
+        post_steps
+        shutdown
+        rng
+        checkpointing
+        >>> CheckpointHook("runs/demo/checkpoints", every=0)
+        Traceback (most recent call last):
+        ...
+        ValueError: checkpoint.every must be a positive number of env steps, got 0
     """
 
     def __init__(self, directory: str | Path, *, every: int | None = None, keep: int = 2,

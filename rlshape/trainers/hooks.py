@@ -126,7 +126,23 @@ class ShapingReplayHook(TrainerHookBase):
 class DemoActorStates(TrainerHookBase):
     """Adds ``replay.sample_demos()`` states to every actor batch (§4.4.2): the
     actor update of the Trainer's stepper sees the critic batch's RL states
-    followed by ``replay.demo_buffer``'s batch size of demo states."""
+    followed by ``replay.demo_buffer``'s batch size of demo states.
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> from rlshape.data import ShapingReplay
+        >>> from rlshape.envs import expert_demos, make_env
+        >>> replay = ShapingReplay(1000, 16, gamma=0.95, demos=expert_demos("reach2d", 2),
+        ...                        demo_batch_size=8)
+        >>> replay.extend(make_env("reach2d").rollout(20))
+        >>> trainer = SimpleNamespace(optimization_stepper=SimpleNamespace())
+        >>> hook = DemoActorStates(replay, ["observation"])
+        >>> hook.register(trainer)  # the stepper calls it on each critic batch
+        >>> trainer.optimization_stepper.actor_states is hook
+        True
+        >>> hook(replay.sample_critic()).shape  # 16 RL states + 8 demo states
+        torch.Size([24])
+    """
 
     def __init__(self, replay: Any, keys: list) -> None:
         self.replay = replay
@@ -253,7 +269,34 @@ class ReferenceProposalHook(TrainerHookBase):
     With ``replay`` and ``loss`` (a TD3 loss with this bootstrap proposal), the
     replay then stores the proposal's action and Φ at each transition's next state
     (``replay.set_bootstrap_cache(loss.bootstrap_cache)``), so the updates do not
-    evaluate them again."""
+    evaluate them again.
+
+    Examples:
+        >>> import torch
+        >>> from types import SimpleNamespace
+        >>> from torchrl.data import Bounded
+        >>> from rlshape.models import ReferenceProposal, make_td3_actor
+        >>> actor = make_td3_actor(2, Bounded(-1.0, 1.0, shape=(2,)), [16])
+        >>> reference = ReferenceProposal(actor)
+        >>> trainer = SimpleNamespace(register_op=lambda stage, op: print(stage),
+        ...                           register_module=lambda name, module: print(name))
+        >>> hook = ReferenceProposalHook(reference, actor)
+        >>> hook.register(trainer)
+        setup
+        reference_proposal
+        >>> from tensordict import TensorDict
+        >>> obs = torch.zeros(1, 2)
+        >>> acts = lambda: actor(TensorDict({"observation": obs}, [1]))["action"]
+        >>> with torch.no_grad():  # BC pre-training changed the actor...
+        ...     _ = [p.add_(0.1) for p in actor.parameters()]
+        >>> torch.allclose(reference(obs), acts())
+        False
+        >>> hook()  # ...and setup copies it into the frozen reference, once
+        >>> torch.allclose(reference(obs), acts())
+        True
+        >>> hook.state_dict()["done"]
+        True
+    """
 
     def __init__(self, reference: Any, actor: Any, *, replay: Any = None,
                  loss: Any = None) -> None:

@@ -13,7 +13,20 @@ from torchrl.trainers import TrainerHookBase
 
 class LossLogHook(TrainerHookBase):
     """After each batch, the stepper's latest ``keys`` losses to
-    ``recorder.log_scalars`` at the env-step count."""
+    ``recorder.log_scalars`` at the env-step count.
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> recorder = SimpleNamespace(log_scalars=lambda values, step: print(step, values))
+        >>> trainer = SimpleNamespace(
+        ...     collected_frames=400, register_op=lambda stage, op: print(stage),
+        ...     optimization_stepper=SimpleNamespace(last={"loss_qvalue": 0.5, "loss_actor": 2.0}))
+        >>> hook = LossLogHook(recorder, keys=("loss_qvalue", "loss_actor"))
+        >>> hook.register(trainer)
+        post_steps
+        >>> hook()
+        400 {'loss_qvalue': 0.5, 'loss_actor': 2.0}
+    """
 
     def __init__(self, recorder: Any, keys: tuple[str, ...] = ("loss_qvalue",)) -> None:
         self.recorder = recorder
@@ -56,6 +69,27 @@ class EvaluationHook(TrainerHookBase):
         every: env steps between evaluations.
         total_frames: the run's budget (for the final evaluation).
         extra: ``step -> {column: value}`` appended to each row, or ``None``.
+
+    Examples:
+        Evaluations at 0 and every 1000 env steps, and once more at the end:
+
+        >>> from types import SimpleNamespace
+        >>> recorder = SimpleNamespace(rows=[], log_eval=lambda row: print(
+        ...     row["step"], row["eval_success"], row["eval_return"]))
+        >>> trainer = SimpleNamespace(
+        ...     collected_frames=0, optimization_stepper=SimpleNamespace(num_updates=0),
+        ...     register_op=lambda stage, op: None, register_module=lambda name, module: None)
+        >>> hook = EvaluationHook(recorder, lambda: {"success": 1.0, "return": -7.0},
+        ...                       every=1000, total_frames=2000)
+        >>> hook.register(trainer)
+        >>> for frames in (0, 500, 1000, 1500):  # batch_process, before each batch is stored
+        ...     trainer.collected_frames = frames
+        ...     hook.on_batch(None)
+        0 1.0 -7.0
+        1000 1.0 -7.0
+        >>> trainer.collected_frames = 2000
+        >>> hook.on_shutdown()
+        2000 1.0 -7.0
     """
 
     def __init__(self, recorder: Any, evaluate: Callable[[], dict], *, every: int,
