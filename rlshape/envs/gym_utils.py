@@ -20,6 +20,7 @@ one env: the last step of an episode keeps its own observation and info, with no
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, Sequence
 
 import gymnasium as gym
@@ -130,7 +131,7 @@ class ActionCheck(Transform):
         if action.shape[-1:] != (self.action_dim,):
             raise ValueError(f"{self.task} expects actions of size {self.action_dim}, got "
                              f"shape {tuple(action.shape)}")
-        if not torch.isfinite(action).all():
+        if action.numel() and not math.isfinite(float(action.abs().amax())):  # NaN propagates
             bad = int((~torch.isfinite(action)).sum())
             raise ValueError(f"{self.task} received a non-finite (NaN/inf) action: {bad} of "
                              f"its {action.numel()} entries (shape {tuple(action.shape)})")
