@@ -178,3 +178,25 @@ def test_a_checkpoint_recorded_in_the_old_flat_layout_resumes(tmp_path):
     (tmp_path / RUN_CONFIG).write_text(json.dumps(old))
     with pytest.raises(RunFolderError, match="experimental.critic_warmup: 5 in the checkpoint, 0"):
         check_resume_config(tmp_path, current)
+
+
+def test_a_sac_checkpoint_from_before_its_td3_options_resumes(tmp_path):
+    """SAC configs recorded before ``experimental.critic_warmup``, ``sac.nstep_clear``,
+    ``bc.val_fraction`` and ``bc.patience`` existed ran with 0, no clearing, no held-out
+    split: they resume with today's defaults, and not with other values."""
+    from omegaconf import OmegaConf
+
+    from test_trainers import compose
+
+    from rlshape.trainers.run_folder import RUN_CONFIG, check_resume_config
+
+    current = OmegaConf.to_container(compose(name="sac_shaping"), resolve=True)
+    old = json.loads(json.dumps(current))
+    del old["experimental"]["critic_warmup"], old["sac"]["nstep_clear"]
+    del old["bc"]["val_fraction"], old["bc"]["patience"]
+    (tmp_path / RUN_CONFIG).write_text(json.dumps(old))
+    check_resume_config(tmp_path, current)
+    changed = json.loads(json.dumps(current))
+    changed["sac"]["nstep_clear"] = True
+    with pytest.raises(RunFolderError, match="sac.nstep_clear: False in the checkpoint, True"):
+        check_resume_config(tmp_path, changed)

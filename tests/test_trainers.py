@@ -280,6 +280,39 @@ def test_sac_trainer_resumes_in_process(tmp_path):
     assert summary["env_steps"] == 600 and summary["updates"] == 12
 
 
+def test_sac_takes_the_td3_options_that_apply(tmp_path):
+    """``experimental.critic_warmup``, ``sac.nstep_clear`` and BC early stopping
+    (``bc.val_fraction`` / ``bc.patience``) work in the SAC recipe as in the TD3 one:
+    the actor and α stay put for the first updates while the critic learns, Bⁿ is
+    emptied after every batch, and BC pre-training gets its held-out split."""
+    run = build(tmp_path, "experimental.critic_warmup=6", "sac.nstep_clear=true", "env.nstep=3",
+                "bc.val_fraction=0.5", "bc.patience=1", name="sac_shaping")
+    assert run.bc.pretrain.keywords["val_fraction"] == 0.5
+    assert run.bc.pretrain.keywords["patience"] == 1
+    loss, trainer = run.loss, run.trainer
+    params = lambda group: [p.detach().clone() for p in group.values(True, True)]  # noqa: E731
+    seen = {}
+
+    def first_batch(batch):  # after BC pre-training, before the first update
+        seen.setdefault("start", (params(loss.actor_network_params),
+                                  params(loss.qvalue_network_params), loss.log_alpha.item()))
+        return batch
+    trainer.register_op("process_optim_batch", first_batch)
+    after, nstep = [], []
+    trainer.register_op("post_steps", lambda: after.append(
+        (params(loss.actor_network_params), params(loss.qvalue_network_params),
+         loss.log_alpha.item())))
+    trainer.register_op("post_steps", lambda: nstep.append(len(run.replay.nstep_buffer)))
+    run.train()
+    same = lambda a, b: all(torch.equal(x, y) for x, y in zip(a, b))  # noqa: E731
+    actor0, critic0, alpha0 = seen["start"]
+    (actor1, critic1, alpha1), (actor2, _, alpha2) = after[0], after[1]
+    assert same(actor1, actor0) and alpha1 == alpha0  # updates 1–4: critic only
+    assert not same(critic1, critic0)
+    assert not same(actor2, actor1) and alpha2 != alpha1  # updates 7–8 move them
+    assert nstep == [0, 0, 0]
+
+
 @pytest.mark.parametrize("kind", ["gan", "none"])
 def test_sac_takes_demo_transitions_and_a_pessimistic_critic(tmp_path, kind):
     """``sac.demo_critic_fraction`` / ``sac.critic_init`` work as their TD3 twins: demo

@@ -48,12 +48,15 @@ experimental:            # measured options that are off by default and not in t
   floor_margin: null
   compute_dtype: null
   distill: false
+  critic_warmup: 0       # critic-only updates before the actor (and α) start learning
   critic_layer_norm: false
 
 bc:
   epochs: 200            # NLL pre-training of the stochastic actor (eq 4.14); 0 disables
   batch_size: 128
   lr: 1e-3
+  val_fraction: 0.0      # held-out demo pairs for early stopping (0: run all epochs, as before)
+  patience: 50           # epochs without a better held-out loss before stopping
 
 sac:
   gamma: ${env.gamma}
@@ -72,6 +75,7 @@ sac:
   buffer_size: 1000000
   nstep: ${env.nstep}
   nstep_buffer_size: 10000
+  nstep_clear: false     # true: empty the n-step buffer after every epoch (as td3.nstep_clear, Algorithm 2 l.23)
 
 logger:
   backends: auto

@@ -70,7 +70,9 @@ def make_networks(cfg: Any, task: Any, device: Any) -> Networks:
                          patience=cfg.bc.patience)
     else:
         actor = make_sac_actor(obs_dim, spec, section.hidden, device=device, obs_stats=stats)
-        bc_kwargs = dict(criterion="nll", action_low=spec.space.low, action_high=spec.space.high)
+        bc_kwargs = dict(criterion="nll", action_low=spec.space.low, action_high=spec.space.high,
+                         val_fraction=setting(cfg, "bc.val_fraction"),
+                         patience=setting(cfg, "bc.patience"))
     critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
                          layer_norm=bool(setting(cfg, "experimental.critic_layer_norm")),
                          obs_stats=stats, initial_value=critic_start(cfg, section))
@@ -189,7 +191,8 @@ def make_stepper(cfg: Any, parts: LossParts, replay: ShapingReplay) -> Any:
         optim_alpha = None if section.fixed_alpha else torch.optim.Adam([loss.log_alpha],
                                                                          lr=section.alpha_lr)
         return ShapingSACStepper(loss, parts.optim_actor, parts.optim_critic, optim_alpha,
-                                 target_updater=parts.target_updater)
+                                 target_updater=parts.target_updater,
+                                 critic_warmup=setting(cfg, "experimental.critic_warmup"))
     objective = None
     if is_hybrid(cfg):  # λ·J_TD3 on RL states + J_BC on demo pairs (eq 5.1)
         def objective(states):

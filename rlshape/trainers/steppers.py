@@ -120,28 +120,33 @@ class ShapingTD3Stepper(_ShapingStepper):
 
 class ShapingSACStepper(_ShapingStepper):
     """One SAC update (eq 4.8-4.11 with a potential): critic, actor, temperature
-    (unless ``optim_alpha`` is ``None``), then a soft target update.
+    (unless ``optim_alpha`` is ``None``), then a soft target update. For the first
+    ``critic_warmup`` updates only the critic learns (and the targets follow it).
 
     Returned metrics: ``loss_qvalue``, ``loss_actor`` (and ``loss_alpha``).
     """
 
     def __init__(self, loss: LossModule, optim_actor: torch.optim.Optimizer,
                  optim_critic: torch.optim.Optimizer, optim_alpha: torch.optim.Optimizer | None,
-                 *, target_updater: Any) -> None:
+                 *, target_updater: Any, critic_warmup: int = 0) -> None:
         optimizers = {"qvalue": optim_critic, "actor": optim_actor}
         if optim_alpha is not None:
             optimizers["alpha"] = optim_alpha
         super().__init__(loss, optimizers)
         self.target_updater = target_updater
-        self.last = {"loss_qvalue": 0.0, "loss_actor": 0.0}
+        self.critic_warmup = int(critic_warmup)
+        # every key from the first step on: TorchRL's Trainer averages them per batch
+        self.last = {"loss_qvalue": 0.0, "loss_actor": 0.0,
+                     **({"loss_alpha": 0.0} if optim_alpha is not None else {})}
 
     def step(self, trainer: Any, sub_batch: TensorDictBase) -> TensorDictBase:
         loss_qvalue, _ = self.loss.qvalue_v2_loss(sub_batch)
         self._apply("loss_qvalue", loss_qvalue, trainer)
-        loss_actor, meta = self.loss.actor_loss(self.actor_states(sub_batch))
-        self._apply("loss_actor", loss_actor, trainer)
-        if "alpha" in self.optimizers:  # automatic entropy tuning
-            self._apply("loss_alpha", self.loss.alpha_loss(meta["log_prob"]).mean(), trainer)
+        if self.num_updates >= self.critic_warmup:
+            loss_actor, meta = self.loss.actor_loss(self.actor_states(sub_batch))
+            self._apply("loss_actor", loss_actor, trainer)
+            if "alpha" in self.optimizers:  # automatic entropy tuning
+                self._apply("loss_alpha", self.loss.alpha_loss(meta["log_prob"]).mean(), trainer)
         self.target_updater.step()
         self.num_updates += 1
         return self._metrics()
