@@ -83,6 +83,15 @@ def add_potential(
     once at insertion; :class:`~rlshape.objectives.PotentialShapingLoss` reads it
     (scaled by ``k_t`` at use) instead of re-evaluating the potential. Root keys are
     left alone by the n-step transform, so the cache stays valid there too.
+
+    Examples:
+        >>> from rlshape.envs import expert_demos, make_env
+        >>> from rlshape.potentials import FlowPotential
+        >>> phi = FlowPotential(2, 2, num_transforms=1, hidden_features=[16])
+        >>> _ = phi.fit(expert_demos("reach2d", 2), epochs=2, progress=False)
+        >>> batch = add_potential(phi, make_env("reach2d").rollout(5))
+        >>> batch["potential"].shape, batch["potential"].requires_grad
+        (torch.Size([5, 1]), False)
     """
     return tensordict.set(key, evaluate_potential(potential, tensordict).detach())
 
@@ -92,6 +101,18 @@ def mix_batches(*batches: TensorDictBase) -> TensorDictBase:
 
     Each batch is marked 1-step where it has no ``"steps_to_next_obs"``, and only
     the keys all batches share are kept.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> one = TensorDict({"observation": torch.zeros(3, 2), "extra": torch.zeros(3)}, [3])
+        >>> nstep = TensorDict({"observation": torch.ones(2, 2),
+        ...                     "steps_to_next_obs": torch.full((2,), 5)}, [2])
+        >>> batch = mix_batches(one, nstep)
+        >>> batch.shape, sorted(batch.keys())  # "extra" is not in both
+        (torch.Size([5]), ['observation', 'steps_to_next_obs'])
+        >>> batch["steps_to_next_obs"].tolist()
+        [1, 1, 1, 5, 5]
     """
     if not batches:
         raise ValueError("mix_batches needs at least one batch")
@@ -105,7 +126,17 @@ def mix_batches(*batches: TensorDictBase) -> TensorDictBase:
 def actor_states(
     rl_batch: TensorDictBase, demo_batch: TensorDictBase | None, keys: list
 ) -> TensorDictBase:
-    """States for the actor update: RL-buffer states and demo states (§4.4.2)."""
+    """States for the actor update: RL-buffer states and demo states (§4.4.2).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> rl = TensorDict({"observation": torch.zeros(4, 2), "action": torch.zeros(4, 2)}, [4])
+        >>> demos = TensorDict({"observation": torch.ones(2, 2), "action": torch.ones(2, 2)}, [2])
+        >>> states = actor_states(rl, demos, ["observation"])
+        >>> states.shape, list(states.keys()), states["observation"][:, 0].tolist()
+        (torch.Size([6]), ['observation'], [0.0, 0.0, 0.0, 0.0, 1.0, 1.0])
+    """
     parts = [rl_batch.reshape(-1).select(*keys)]
     if demo_batch is not None:
         parts.append(demo_batch.reshape(-1).select(*keys))

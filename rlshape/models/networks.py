@@ -94,6 +94,15 @@ def make_td3_actor(
 
     Keys: ``"observation"`` → ``"action"``. ``obs_stats`` (loc, scale): the MLP
     reads standardised observations (:class:`Standardized`).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> actor = make_td3_actor(3, Bounded(-2.0, 2.0, shape=(2,)), hidden=[32])
+        >>> out = actor(TensorDict({"observation": torch.randn(5, 3) * 100}, [5]))
+        >>> out["action"].shape, bool(out["action"].abs().max() <= 2.0)
+        (torch.Size([5, 2]), True)
     """
     action_dim = action_spec.shape[-1]
     mlp = MLP(in_features=observation_dim, out_features=action_dim,
@@ -113,7 +122,19 @@ def make_sac_actor(
     obs_stats: ObsStats | None = None,
 ) -> ProbabilisticActor:
     """Squashed-Gaussian actor (eq 3.11). Keys: ``"observation"`` → ``"action"``.
-    ``obs_stats``: as :func:`make_td3_actor`."""
+    ``obs_stats``: as :func:`make_td3_actor`.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> actor = make_sac_actor(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=[32])
+        >>> actor(TensorDict({"observation": torch.randn(5, 3)}, [5]))["action"].shape
+        torch.Size([5, 2])
+        >>> dist = actor.get_dist(TensorDict({"observation": torch.randn(5, 3)}, [5]))
+        >>> dist.log_prob(torch.zeros(5, 2)).shape  # eq 4.14's NLL reads this
+        torch.Size([5])
+    """
     action_dim = action_spec.shape[-1]
     mlp = MLP(in_features=observation_dim, out_features=2 * action_dim,
               num_cells=list(hidden), activation_class=nn.ReLU, device=device)
@@ -151,6 +172,20 @@ def make_critic(
     ``initial_value``: the output layer's bias starts there (its weights keep
     their default init), e.g. the pessimistic ``r_min / (1 − γ)`` of
     :func:`pessimistic_value`; ``None``: PyTorch's default init.
+
+    Examples:
+        A critic that starts at the value of never succeeding at γ = 0.95:
+
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> critic = make_critic(3, 2, hidden=[32], initial_value=pessimistic_value(0.95))
+        >>> out = critic(TensorDict({"observation": torch.zeros(4, 3),
+        ...                          "action": torch.zeros(4, 2)}, [4]))
+        >>> out["state_action_value"].shape
+        torch.Size([4, 1])
+        >>> [m for m in critic.modules() if isinstance(m, torch.nn.Linear)][-1].bias
+        Parameter containing:
+        tensor([-20.], requires_grad=True)
     """
     if layer_norm and not hidden:
         raise ValueError("layer_norm=True needs at least one hidden layer")
@@ -222,7 +257,15 @@ def make_potential(
     """An unfitted potential: ``"nf"`` (:class:`FlowPotential`), ``"gan"``
     (:class:`GANPotential`), wrapped in an :class:`EnsemblePotential` of
     ``ensemble`` independently initialised members when ``ensemble > 1``;
-    ``"none"`` returns ``None``. ``kwargs`` go to the member constructor."""
+    ``"none"`` returns ``None``. ``kwargs`` go to the member constructor.
+
+    Examples:
+        >>> phi = make_potential("nf", 2, 2, ensemble=2, hidden_features=[16])
+        >>> type(phi).__name__, len(phi.members), phi.in_keys, phi.out_keys
+        ('EnsemblePotential', 2, ['observation', 'action'], ['potential'])
+        >>> make_potential("none", 2, 2) is None
+        True
+    """
     from rlshape.potentials import EnsemblePotential, FlowPotential, GANPotential
 
     classes = {"nf": FlowPotential, "flow": FlowPotential, "gan": GANPotential}

@@ -16,7 +16,19 @@ from tqdm.auto import tqdm
 def bc_mse_loss(
     actor: TensorDictModuleBase, batch: TensorDictBase, action_key: str = "action"
 ) -> torch.Tensor:
-    """Eq 4.13 on a batch: mean over pairs of ``‖π(s) − a‖²``."""
+    """Eq 4.13 on a batch: mean over pairs of ``‖π(s) − a‖²``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from rlshape.models import make_td3_actor
+        >>> actor = make_td3_actor(3, Bounded(-1.0, 1.0, shape=(2,)), [8])
+        >>> batch = TensorDict({"observation": torch.randn(5, 3), "action": torch.zeros(5, 2)}, [5])
+        >>> pred = actor(batch.exclude("action"))["action"]
+        >>> bool(torch.isclose(bc_mse_loss(actor, batch), pred.pow(2).sum(-1).mean()))
+        True
+    """
     target = batch.get(action_key)
     pred = actor(batch.exclude(action_key)).get(action_key)
     return (pred - target).pow(2).sum(-1).mean()

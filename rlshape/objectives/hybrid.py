@@ -39,6 +39,23 @@ def td3_bc_actor_loss(
 
     Returns:
         the loss and ``{"loss_td3", "loss_bc", "q_filter_fraction"}``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from torchrl.objectives import TD3Loss
+        >>> from rlshape.models import make_critic, make_td3_actor
+        >>> spec = Bounded(-1.0, 1.0, shape=(2,))
+        >>> loss = TD3Loss(actor_network=make_td3_actor(3, spec, [8]),
+        ...                qvalue_network=make_critic(3, 2, [8]), action_spec=spec)
+        >>> states = TensorDict({"observation": torch.randn(4, 3)}, [4])
+        >>> demos = TensorDict({"observation": torch.randn(4, 3), "action": torch.zeros(4, 2)}, [4])
+        >>> total, parts = td3_bc_actor_loss(loss, states, demos, bc_lambda=1e-2, q_filter=True)
+        >>> bool(torch.isclose(total, 1e-2 * parts["loss_td3"] + parts["loss_bc"]))
+        True
+        >>> 0.0 <= float(parts["q_filter_fraction"]) <= 1.0  # the share of pairs kept
+        True
     """
     if bc_lambda < 0:
         raise ValueError(f"bc_lambda must be >= 0, got {bc_lambda}")
