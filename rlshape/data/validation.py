@@ -56,6 +56,16 @@ def validate_demos(
     present) are integer ``[N]``; actions lie within ``[action_low,
     action_high]`` (± ``atol``). ``where`` (e.g. ``"FlowPotential.fit"``) prefixes
     the message, so the user knows which call refused the demos.
+
+    Examples:
+        >>> from rlshape.envs import expert_demos
+        >>> demos = expert_demos("reach2d", 2)
+        >>> validate_demos(demos, observation_dim=2, action_dim=2) is demos
+        True
+        >>> validate_demos(demos, action_dim=3, where="my_fit")
+        Traceback (most recent call last):
+        ...
+        ValueError: my_fit: demos field 'action' has 2 columns, expected action_dim=3
     """
     prefix = f"{where}: " if where else ""
 

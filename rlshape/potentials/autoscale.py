@@ -108,7 +108,18 @@ def auto_scale(
     ``gradient_target`` / G(``exploration_noise``) (module docstring).
     ``kwargs`` go to :func:`action_noise_drop` / :func:`action_noise_gradient`.
     If Φ does not fall (Δ ≤ 0), or is flat (G ≈ 0), under the exploration noise
-    no k can make it useful: a ``UserWarning`` says so and k = 1 is kept."""
+    no k can make it useful: a ``UserWarning`` says so and k = 1 is kept.
+
+    Examples:
+        >>> from rlshape.envs import expert_demos
+        >>> from rlshape.potentials import FlowPotential
+        >>> demos = expert_demos("reach2d", 4)
+        >>> phi = FlowPotential(2, 2, num_transforms=1, hidden_features=[16])
+        >>> _ = phi.fit(demos, epochs=20, progress=False)
+        >>> k = auto_scale(phi, demos, exploration_noise=0.2, gamma=0.95, rule="gradient")
+        >>> k > 0 and phi.scale == k
+        True
+    """
     if not 0 < gamma < 1:
         raise ValueError(f"gamma must be in (0, 1), got {gamma}")
     if target <= 0:
