@@ -191,8 +191,14 @@ def measure(variant, seconds: float) -> float:
             return count / elapsed
 
 
-def run_size(obs_dim: int, act_dim: int, algos: list[str], seconds: float, rounds: int) -> dict:
+def run_size(obs_dim: int, act_dim: int, algos: list[str], seconds: float, rounds: int,
+             keep: list[str] | None = None) -> dict:
     vs = variants(obs_dim, act_dim, algos)
+    if keep:  # the named variants, and the stock references they are divided by
+        unknown = sorted(set(keep) - set(vs))
+        if unknown:
+            raise SystemExit(f"--variants: unknown {unknown}; known: {sorted(vs)}")
+        vs = {k: v for k, v in vs.items() if k in keep or k.startswith("torchrl_")}
     for v in vs.values():  # warm-up (lazy init, allocator)
         for _ in range(4):
             v.step()
@@ -277,8 +283,14 @@ def main() -> None:
     parser.add_argument("--algos", default="td3,sac")
     parser.add_argument("--sizes", default=",".join(f"{o}x{a}" for o, a in SIZES),
                         help="obs x act pairs, e.g. 25x4,6x4")
+    parser.add_argument("--variants", default=None,
+                        help="comma-separated variants to time (default: all); the stock "
+                             "TorchRL references are always timed. With fewer variants, "
+                             "more --rounds fit in the same time: on a machine whose speed "
+                             "drifts, more rounds give steadier ratios")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
+    keep = args.variants.split(",") if args.variants else None
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
     algos = args.algos.split(",")
     result = {
@@ -286,7 +298,7 @@ def main() -> None:
                    + Path(__file__).name + " " + " ".join(sys.argv[1:]),
         "machine": {"torch_threads": torch.get_num_threads(), "platform": platform.platform(),
                     "processor": platform.processor(), "torch": torch.__version__},
-        "sizes": [run_size(o, a, algos, args.seconds, args.rounds) for o, a in sizes],
+        "sizes": [run_size(o, a, algos, args.seconds, args.rounds, keep) for o, a in sizes],
     }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(result, indent=2))
