@@ -252,6 +252,7 @@ __all__ = [
     "SUCCESS_KEY",
     "SuccessInfoReader",
     "SparseSuccessReward",
+    "ActionCheck",
     "SelectObservation",
     "wrap_gym",
     "vector_env",
