@@ -64,15 +64,15 @@ def make_networks(cfg: Any, task: Any, device: Any) -> Networks:
     algo, section = algorithm(cfg)
     obs_dim, act_dim, spec = task.observation_dim, task.action_dim, task.action_spec
     stats = observation_stats(task.demos["observation"]) if section.get("obs_norm", False) else None
+    # BC early stopping, for both criteria (an old SAC config has neither key: DEFAULTS)
+    bc_kwargs = dict(val_fraction=setting(cfg, "bc.val_fraction"),
+                     patience=setting(cfg, "bc.patience"))
     if algo == "td3":
         actor = make_td3_actor(obs_dim, spec, section.hidden, device=device, obs_stats=stats)
-        bc_kwargs = dict(criterion="mse", val_fraction=cfg.bc.val_fraction,
-                         patience=cfg.bc.patience)
+        bc_kwargs.update(criterion="mse")
     else:
         actor = make_sac_actor(obs_dim, spec, section.hidden, device=device, obs_stats=stats)
-        bc_kwargs = dict(criterion="nll", action_low=spec.space.low, action_high=spec.space.high,
-                         val_fraction=setting(cfg, "bc.val_fraction"),
-                         patience=setting(cfg, "bc.patience"))
+        bc_kwargs.update(criterion="nll", action_low=spec.space.low, action_high=spec.space.high)
     critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
                          layer_norm=bool(setting(cfg, "experimental.critic_layer_norm")),
                          obs_stats=stats, initial_value=critic_start(cfg, section))
