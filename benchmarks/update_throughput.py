@@ -76,20 +76,33 @@ def gemm_rate(seconds: float = 0.5, dtype: torch.dtype = torch.float32) -> float
     return 2 * m * k * n * count / elapsed
 
 
-def potentials(obs_dim: int, act_dim: int) -> dict:
-    demos = fake_batch(512, obs_dim, act_dim, seed=1)
-    out = {}
+POTENTIALS = {  # name: (kind, ensemble size, make_potential keywords)
+    "nf1": ("nf", 1, {}), "nf2": ("nf", 2, {}), "gan2": ("gan", 2, {}),
     # nf2_t4: the default flows with Appendix A's 4 bijectors (the default before 2)
-    for name, kind, k, kw in (("nf1", "nf", 1, {}), ("nf2", "nf", 2, {}), ("gan2", "gan", 2, {}),
-                              ("nf2_t4", "nf", 2, {"num_transforms": 4}),
-                              ("nf2_appendix_a", "nf", 2, {"hidden_features": (256, 256),
-                                                           "num_transforms": 4})):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            pot = make_potential(kind, obs_dim, act_dim, ensemble=k, **kw)
-            pot.fit(demos, epochs=2, progress=False)  # weights do not matter for speed
-        out[name] = pot
-    return out, demos[:128].select("observation")
+    "nf2_t4": ("nf", 2, {"num_transforms": 4}),
+    "nf2_appendix_a": ("nf", 2, {"hidden_features": (256, 256), "num_transforms": 4}),
+}
+
+
+class Potentials:
+    """The potentials the variants use, each fitted on first use (so ``--variants``
+    builds only what it times)."""
+
+    def __init__(self, obs_dim: int, act_dim: int) -> None:
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.demos = fake_batch(512, obs_dim, act_dim, seed=1)
+        self.demo_states = self.demos[:128].select("observation")
+        self._fitted: dict = {}
+
+    def __getitem__(self, name: str):
+        if name not in self._fitted:
+            kind, k, kw = POTENTIALS[name]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                pot = make_potential(kind, self.obs_dim, self.act_dim, ensemble=k, **kw)
+                pot.fit(self.demos, epochs=2, progress=False)  # weights do not matter for speed
+            self._fitted[name] = pot
+        return self._fitted[name]
 
 
 def distill(teacher, obs_dim: int, act_dim: int):
@@ -108,47 +121,59 @@ def bf16(potential):
     return low
 
 
-def variants(obs_dim: int, act_dim: int, algos: list[str]) -> dict:
+def variants(obs_dim: int, act_dim: int, algos: list[str], keep: list[str] | None = None) -> dict:
+    """``{name: variant}`` for ``algos``; with ``keep``, only those names and the stock
+    TorchRL references (unknown names: ``SystemExit`` listing the known ones)."""
     batch = fake_batch(256, obs_dim, act_dim)
-    pots, demo_states = potentials(obs_dim, act_dim)
-    cached = {k: add_potential(p, batch.clone()) for k, p in pots.items()}
-    out = {}
+    pots = Potentials(obs_dim, act_dim)
+    demo_states = pots.demo_states
+
+    def shaped(cls, potential):  # Φ(s, a) cached at insertion, as the recipes do
+        return lambda: cls(obs_dim, act_dim, add_potential(potential(), batch.clone()),
+                           potential=potential(), demo_states=demo_states)
+
+    def once(make):  # build a derived potential (bf16 copy, distilled) at first use only
+        made: dict = {}
+
+        def get():
+            if "value" not in made:
+                made["value"] = make()
+            return made["value"]
+        return get
+
+    builders: dict = {}
     if "td3" in algos:
-        out["torchrl_td3"] = TorchRLTD3(obs_dim, act_dim, batch)
-        out["plain_td3"] = PlainTD3(obs_dim, act_dim, batch)
-        out["rlshape_td3"] = RlshapeTD3(obs_dim, act_dim, batch)
-        for k, p in pots.items():
+        builders["torchrl_td3"] = lambda: TorchRLTD3(obs_dim, act_dim, batch)
+        builders["plain_td3"] = lambda: PlainTD3(obs_dim, act_dim, batch)
+        builders["rlshape_td3"] = lambda: RlshapeTD3(obs_dim, act_dim, batch)
+        for k in POTENTIALS:
             name = "appendix_a_td3_nf2" if k == "nf2_appendix_a" else f"rlshape_td3_{k}"
-            out[name] = RlshapeTD3(obs_dim, act_dim, cached[k], potential=p,
-                                   demo_states=demo_states)
+            builders[name] = shaped(RlshapeTD3, lambda k=k: pots[k])
         for k in ("nf2", "gan2"):  # opt-in: the frozen potential's matmuls in bf16
-            low = bf16(pots[k])
-            out[f"optin_td3_{k}_bf16"] = RlshapeTD3(
-                obs_dim, act_dim, add_potential(low, batch.clone()), potential=low,
-                demo_states=demo_states)
-        distilled = distill(pots["nf2"], obs_dim, act_dim)
-        out["optin_td3_nf2_distilled"] = RlshapeTD3(
-            obs_dim, act_dim, add_potential(distilled, batch.clone()), potential=distilled,
-            demo_states=demo_states)
-        out["ablation_td3_unfused"] = RlshapeTD3(obs_dim, act_dim, batch, fused=False)
-        out["ablation_td3_stock_adam"] = RlshapeTD3(obs_dim, act_dim, batch, fused_adam=False)
-        out["ablation_td3_nf2_unfused"] = RlshapeTD3(obs_dim, act_dim, cached["nf2"],
-                                                     potential=pots["nf2"],
-                                                     demo_states=demo_states, fused=False)
+            builders[f"optin_td3_{k}_bf16"] = shaped(RlshapeTD3, once(lambda k=k: bf16(pots[k])))
+        builders["optin_td3_nf2_distilled"] = shaped(
+            RlshapeTD3, once(lambda: distill(pots["nf2"], obs_dim, act_dim)))
+        builders["ablation_td3_unfused"] = lambda: RlshapeTD3(obs_dim, act_dim, batch, fused=False)
+        builders["ablation_td3_stock_adam"] = lambda: RlshapeTD3(obs_dim, act_dim, batch,
+                                                                 fused_adam=False)
+        builders["ablation_td3_nf2_unfused"] = lambda: RlshapeTD3(
+            obs_dim, act_dim, add_potential(pots["nf2"], batch.clone()), potential=pots["nf2"],
+            demo_states=demo_states, fused=False)
     if "sac" in algos:
-        out["torchrl_sac"] = TorchRLSAC(obs_dim, act_dim, batch)
-        out["plain_sac"] = PlainSAC(obs_dim, act_dim, batch)
-        out["rlshape_sac"] = RlshapeSAC(obs_dim, act_dim, batch)
-        for k, p in pots.items():
-            if k == "nf2_appendix_a":
-                continue
-            out[f"rlshape_sac_{k}"] = RlshapeSAC(obs_dim, act_dim, cached[k], potential=p,
-                                                 demo_states=demo_states)
-        low = bf16(pots["nf2"])
-        out["optin_sac_nf2_bf16"] = RlshapeSAC(obs_dim, act_dim, add_potential(low, batch.clone()),
-                                               potential=low, demo_states=demo_states)
-        out["ablation_sac_unfused"] = RlshapeSAC(obs_dim, act_dim, batch, fused=False)
-    return out
+        builders["torchrl_sac"] = lambda: TorchRLSAC(obs_dim, act_dim, batch)
+        builders["plain_sac"] = lambda: PlainSAC(obs_dim, act_dim, batch)
+        builders["rlshape_sac"] = lambda: RlshapeSAC(obs_dim, act_dim, batch)
+        for k in POTENTIALS:
+            if k != "nf2_appendix_a":
+                builders[f"rlshape_sac_{k}"] = shaped(RlshapeSAC, lambda k=k: pots[k])
+        builders["optin_sac_nf2_bf16"] = shaped(RlshapeSAC, once(lambda: bf16(pots["nf2"])))
+        builders["ablation_sac_unfused"] = lambda: RlshapeSAC(obs_dim, act_dim, batch, fused=False)
+    if keep:  # the named variants, and the stock references they are divided by
+        unknown = sorted(set(keep) - set(builders))
+        if unknown:
+            raise SystemExit(f"--variants: unknown {unknown}; known: {sorted(builders)}")
+        builders = {k: b for k, b in builders.items() if k in keep or k.startswith("torchrl_")}
+    return {k: b() for k, b in builders.items()}
 
 
 class MatmulFlops(TorchDispatchMode):
@@ -193,12 +218,7 @@ def measure(variant, seconds: float) -> float:
 
 def run_size(obs_dim: int, act_dim: int, algos: list[str], seconds: float, rounds: int,
              keep: list[str] | None = None) -> dict:
-    vs = variants(obs_dim, act_dim, algos)
-    if keep:  # the named variants, and the stock references they are divided by
-        unknown = sorted(set(keep) - set(vs))
-        if unknown:
-            raise SystemExit(f"--variants: unknown {unknown}; known: {sorted(vs)}")
-        vs = {k: v for k, v in vs.items() if k in keep or k.startswith("torchrl_")}
+    vs = variants(obs_dim, act_dim, algos, keep)
     for v in vs.values():  # warm-up (lazy init, allocator)
         for _ in range(4):
             v.step()
