@@ -40,6 +40,7 @@ import argparse
 import copy
 import json
 import platform
+import statistics
 import sys
 import time
 import warnings
@@ -236,8 +237,13 @@ def run_size(obs_dim: int, act_dim: int, algos: list[str], seconds: float, round
     for k, r in rates.items():
         ups = sum(r) / len(r)
         algo = "td3" if "td3" in k else "sac"
-        ref = sum(rates[f"torchrl_{algo}"]) / rounds
+        ref_rounds = rates[f"torchrl_{algo}"]
+        ref = sum(ref_rounds) / rounds
+        paired = sorted(a / b for a, b in zip(r, ref_rounds))  # round i against round i
         rows[k] = {"updates_per_s": ups, "rounds": r, "ratio_vs_torchrl": ups / ref,
+                   "ratio_rounds": [a / b for a, b in zip(r, ref_rounds)],
+                   "ratio_median": statistics.median(paired),
+                   "ratio_min": paired[0], "ratio_max": paired[-1],
                    "gflop_per_update": flops[k] / 1e9,
                    "achieved_gflop_s": ups * flops[k] / 1e9,
                    "fraction_of_gemm": ups * flops[k] / gemm_mean}
@@ -253,17 +259,21 @@ def markdown(result: dict) -> str:
         lines.append(f"\n## obs {size['obs_dim']} / act {size['act_dim']}: measured fp32 GEMM "
                      f"{size['gemm_gflop_s']:.1f} GFLOP/s (min {min(size['gemm_gflop_s_samples']):.1f}, "
                      f"max {max(size['gemm_gflop_s_samples']):.1f})\n")
-        lines.append("| variant | updates/s | × stock TorchRL (same algo) | GFLOP/update | "
-                     "achieved GFLOP/s | % of GEMM rate |")
-        lines.append("|---|---:|---:|---:|---:|---:|")
+        lines.append("| variant | updates/s | × stock TorchRL (same algo) | per round: median "
+                     "(min–max) | GFLOP/update | achieved GFLOP/s | % of GEMM rate |")
+        lines.append("|---|---:|---:|---:|---:|---:|---:|")
         for k, row in size["variants"].items():
+            spread = (f"{row['ratio_median']:.2f} ({row['ratio_min']:.2f}–{row['ratio_max']:.2f})"
+                      if "ratio_median" in row else "–")
             lines.append(f"| {k} | {row['updates_per_s']:.1f} | {row['ratio_vs_torchrl']:.2f} | "
+                         f"{spread} | "
                          f"{row['gflop_per_update']:.3f} | {row['achieved_gflop_s']:.1f} | "
                          f"{100 * row['fraction_of_gemm']:.0f} % |")
         if "gemm_bf16_gflop_s" in size:
             lines.append(f"\nbf16 GEMM on the same shape: {size['gemm_bf16_gflop_s']:.1f} GFLOP/s. "
                          "The `*_bf16` rows (opt-in `compute_dtype`) run Φ's matmuls in bf16; "
                          "their % is still of the fp32 rate.")
+        lines.append(noise_note(size))
         td3 = size["variants"].get("torchrl_td3")
         if td3:
             lines.append("\nShaped TD3 vs *unshaped* stock TorchRL TD3: " + ", ".join(
@@ -271,6 +281,22 @@ def markdown(result: dict) -> str:
                 for k, row in size["variants"].items()
                 if k.startswith(("rlshape_td3_", "optin_td3_", "appendix_a_td3_"))))
     return "\n".join(lines) + "\n"
+
+
+def noise_note(size: dict) -> str:
+    """How far the stock reference's rounds spread: a wide spread means the machine's
+    speed drifted during the run, and the ratios need more ``--rounds``."""
+    spreads = {k: (max(r["rounds"]) - min(r["rounds"])) / (sum(r["rounds"]) / len(r["rounds"]))
+               for k, r in size["variants"].items() if k.startswith("torchrl_")}
+    worst = max(spreads.values(), default=0.0)
+    note = ("\nThe ratio is of the mean updates/s over the rounds; \"per round\" divides each "
+            "round by the stock reference's same round. The stock reference's rounds spread "
+            + ", ".join(f"{100 * v:.0f} % ({k})" for k, v in spreads.items()) + " of their mean.")
+    if worst > 0.15:
+        note += (" **That is wide: this machine's speed drifted during the run; rerun with "
+                 "more rounds (e.g. `--rounds 15 --seconds 45` with `--variants`) before "
+                 "reading a ratio near 1.0.**")
+    return note
 
 
 def plot(result: dict, out: Path) -> None:
@@ -283,13 +309,17 @@ def plot(result: dict, out: Path) -> None:
     fig, axes = plt.subplots(1, len(sizes), figsize=(6 * len(sizes), 4), squeeze=False)
     for ax, size in zip(axes[0], sizes):
         names = [k for k in size["variants"] if not k.startswith(("ablation", "optin"))]
-        ratios = [size["variants"][k]["ratio_vs_torchrl"] for k in names]
+        rows = [size["variants"][k] for k in names]
+        ratios = [row["ratio_vs_torchrl"] for row in rows]
+        spread = [[r - row.get("ratio_min", r) for r, row in zip(ratios, rows)],
+                  [row.get("ratio_max", r) - r for r, row in zip(ratios, rows)]]
         colors = ["C7" if k.startswith("torchrl") else "C1" if k.startswith("plain") else "C2"
                   for k in names]
-        ax.barh(names, ratios, color=colors)
+        ax.barh(names, ratios, color=colors, xerr=spread, capsize=2,
+                error_kw={"lw": 0.8, "ecolor": "0.3"})
         ax.axvline(1.0, color="k", lw=0.8)
         ax.invert_yaxis()
-        ax.set_xlabel("updates/s ÷ stock TorchRL (same algorithm)")
+        ax.set_xlabel("updates/s ÷ stock TorchRL; whiskers: per-round range")
         ax.set_title(f"obs {size['obs_dim']} / act {size['act_dim']} "
                      f"(GEMM {size['gemm_gflop_s']:.0f} GFLOP/s)")
     fig.tight_layout()
