@@ -75,6 +75,21 @@ class TorchRLTD3:
             self.updater.step()
 
 
+class ShapedStockStepTD3(TorchRLTD3):
+    """``PotentialShapingLoss(TD3Loss, ...)`` stepped exactly as the stock reference
+    (``torch.optim.Adam``, TorchRL's ``SoftUpdate``, the actor on the RL states only):
+    only the loss differs from ``torchrl_td3``."""
+
+    def __init__(self, obs_dim: int, act_dim: int, batch: TensorDict, *, potential) -> None:
+        torch.manual_seed(0)
+        spec = Bounded(-1.0, 1.0, (act_dim,))
+        loss = PotentialShapingLoss(
+            TD3Loss, potential=potential, actor_network=make_td3_actor(obs_dim, spec, HIDDEN),
+            qvalue_network=make_critic(obs_dim, act_dim, HIDDEN), action_spec=spec,
+            loss_function="l2", num_qvalue_nets=2)
+        super().__init__(obs_dim, act_dim, batch, loss=loss)
+
+
 class RlshapeTD3(TorchRLTD3):
     """rlshape's TD3 path: fused loss (with or without Φ), ``make_adam``, the
     recipe stepper's order (zero_grad, backward, step); the actor sees the RL

@@ -13,8 +13,11 @@ twin critics, policy delay 2, soft update after each actor update):
   default before 2), ``rlshape_gan2`` (``GANPotential``, K=2); Φ(s,a) cached
   at insertion as the recipes do. ``appendix_a_td3_nf2``: K=2 flows of 4 × [256, 256]
   (Appendix A, the ``*_thesis`` presets, the default before [64, 64]). Ablations: ``ablation_td3_unfused``
-  (``fused=False``: TorchRL's code with make_adam) and ``ablation_td3_stock_adam``
-  (fused loss, default Adam); opt-in ``optin_td3_nf2_distilled``: the NF K=2
+  (``fused=False``: TorchRL's code with make_adam), ``ablation_td3_stock_adam``
+  (fused loss, default Adam) and ``ablation_td3_nf2_no_demo_states`` (the default
+  shaped update with the actor on the 256 RL states only: what the 128 demo states
+  cost), ``ablation_td3_nf2_stock_step`` (the same loss stepped exactly as the stock
+  reference, ``torch.optim.Adam`` and TorchRL's ``SoftUpdate``: only the loss differs); opt-in ``optin_td3_nf2_distilled``: the NF K=2
   ensemble distilled into a [256, 256] MLP (``DistilledPotential``, never a default);
   opt-in ``optin_td3_nf2_bf16`` / ``optin_td3_gan2_bf16`` (and ``optin_sac_nf2_bf16``):
   the same potentials with ``compute_dtype=torch.bfloat16`` (Φ's matmuls in bf16);
@@ -52,7 +55,8 @@ from torch.utils.flop_counter import flop_registry
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _update_variants import (  # noqa: E402
-    PlainSAC, PlainTD3, RlshapeSAC, RlshapeTD3, TorchRLSAC, TorchRLTD3, fake_batch,
+    PlainSAC, PlainTD3, RlshapeSAC, RlshapeTD3, ShapedStockStepTD3, TorchRLSAC, TorchRLTD3,
+    fake_batch,
 )
 from rlshape.data import add_potential  # noqa: E402
 from rlshape.models import make_potential  # noqa: E402
@@ -157,6 +161,10 @@ def variants(obs_dim: int, act_dim: int, algos: list[str], keep: list[str] | Non
         builders["ablation_td3_unfused"] = lambda: RlshapeTD3(obs_dim, act_dim, batch, fused=False)
         builders["ablation_td3_stock_adam"] = lambda: RlshapeTD3(obs_dim, act_dim, batch,
                                                                  fused_adam=False)
+        builders["ablation_td3_nf2_no_demo_states"] = lambda: RlshapeTD3(  # RL states only
+            obs_dim, act_dim, add_potential(pots["nf2"], batch.clone()), potential=pots["nf2"])
+        builders["ablation_td3_nf2_stock_step"] = lambda: ShapedStockStepTD3(
+            obs_dim, act_dim, add_potential(pots["nf2"], batch.clone()), potential=pots["nf2"])
         builders["ablation_td3_nf2_unfused"] = lambda: RlshapeTD3(
             obs_dim, act_dim, add_potential(pots["nf2"], batch.clone()), potential=pots["nf2"],
             demo_states=demo_states, fused=False)
