@@ -300,10 +300,15 @@ def noise_note(size: dict) -> str:
     note = ("\nThe ratio is of the mean updates/s over the rounds; \"per round\" divides each "
             "round by the stock reference's same round. The stock reference's rounds spread "
             + ", ".join(f"{100 * v:.0f} % ({k})" for k, v in spreads.items()) + " of their mean.")
-    if worst > 0.15:
+    rounds = len(next(iter(size["variants"].values()))["rounds"])
+    if worst > 0.15 and rounds < 8:
         note += (" **That is wide: this machine's speed drifted during the run; rerun with "
                  "more rounds (e.g. `--rounds 15 --seconds 45` with `--variants`) before "
                  "reading a ratio near 1.0.**")
+    elif worst > 0.15:
+        note += (f" That is wide (the machine's speed drifted), so read a ratio near 1.0 "
+                 f"with its per-round range; over {rounds} rounds the mean is steadier than "
+                 "any one round.")
     return note
 
 
@@ -336,8 +341,11 @@ def plot(result: dict, out: Path) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seconds", type=float, default=6.0, help="timed seconds per variant")
-    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds per variant")
+    # 8 rounds of 1 s: on a 2-core machine whose matmul speed drifts by 2x within
+    # seconds, 3 rounds of 2 s (the default before) put the default shaped update at
+    # 0.99x in one run and 1.13x in a 15-round run on the same idle machine
+    parser.add_argument("--seconds", type=float, default=8.0, help="timed seconds per variant")
+    parser.add_argument("--rounds", type=int, default=8, help="interleaved rounds per variant")
     parser.add_argument("--algos", default="td3,sac")
     parser.add_argument("--sizes", default=",".join(f"{o}x{a}" for o, a in SIZES),
                         help="obs x act pairs, e.g. 25x4,6x4")
