@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import functools
 import json
 import platform
 import statistics
@@ -137,14 +138,7 @@ def variants(obs_dim: int, act_dim: int, algos: list[str], keep: list[str] | Non
         return lambda: cls(obs_dim, act_dim, add_potential(potential(), batch.clone()),
                            potential=potential(), demo_states=demo_states)
 
-    def once(make):  # build a derived potential (bf16 copy, distilled) at first use only
-        made: dict = {}
-
-        def get():
-            if "value" not in made:
-                made["value"] = make()
-            return made["value"]
-        return get
+    once = functools.cache  # a derived potential (bf16 copy, distilled): built at first use
 
     builders: dict = {}
     if "td3" in algos:
