@@ -199,3 +199,26 @@ def test_flow_transforms_key():
     assert setting(_cfg(potential={"flow_transforms": 2}), "potential.flow_transforms") == 2
     with pytest.raises(ValueError, match="potential.flow_transforms"):
         validate_config(_cfg(potential={"flow_transforms": 0}), num_demo_pairs=200)
+
+
+@pytest.mark.filterwarnings("ignore:The version_base parameter is deprecated")
+def test_sac_per_task_defaults_apply_to_their_task_only():
+    """``sac_env/<task>.yaml`` overrides the sac section's defaults on that task only;
+    every key it sets exists in the sac section, and the command line still wins."""
+    files = sorted((CONFIG_DIR / "sac_env").glob("*.yaml"))
+    assert files and all(p.stem in TASK_NAMES for p in files)
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        base = compose("sac_shaping")  # Reach-2D: the section's own defaults
+        for path in files:
+            own = OmegaConf.load(path)
+            assert set(own) <= set(base.sac), (path.name, set(own) - set(base.sac))
+            cfg = compose("sac_shaping", overrides=[f"env={path.stem}"])
+            assert all(cfg.sac[k] == v for k, v in own.items()), path.name
+            first = next(iter(own))
+            flipped = compose("sac_shaping", overrides=[f"env={path.stem}",
+                                                        f"sac.{first}={base.sac[first]}"])
+            assert flipped.sac[first] == base.sac[first]
+        own_keys = [k for k in base.sac if not OmegaConf.is_interpolation(base.sac, k)]
+        for env in sorted(set(TASK_NAMES) - {p.stem for p in files}):  # e.g. gamma is the env's
+            cfg = compose("sac_shaping", overrides=[f"env={env}"])
+            assert {k: cfg.sac[k] for k in own_keys} == {k: base.sac[k] for k in own_keys}, env

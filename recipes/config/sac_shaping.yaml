@@ -4,6 +4,7 @@
 defaults:
   - env: reach2d
   - _self_
+  - optional sac_env: ${env}   # the sac section's per-task defaults (sac_env/<task>.yaml), if any
 
 seed: 0
 device: auto
