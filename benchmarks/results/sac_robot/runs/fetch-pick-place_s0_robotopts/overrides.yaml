@@ -1,0 +1,8 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- seed=0
+- progress=false
+- checkpoint.every=40000
+- sac.demo_critic_fraction=0.25
+- sac.critic_init=pessimistic
+- sac.obs_norm=true
