@@ -46,15 +46,21 @@ def fake_batch(n: int, obs_dim: int, act_dim: int, seed: int = 0) -> TensorDict:
     }, [n])
 
 
+def td3_kwargs(obs_dim: int, act_dim: int) -> dict:
+    """The TD3 loss arguments every TD3 variant shares: the recipes' actor and twin
+    critic (built now, from the global RNG), action bounds ±1, l2 loss."""
+    spec = Bounded(-1.0, 1.0, (act_dim,))
+    return dict(actor_network=make_td3_actor(obs_dim, spec, HIDDEN),
+                qvalue_network=make_critic(obs_dim, act_dim, HIDDEN), action_spec=spec,
+                loss_function="l2", num_qvalue_nets=2)
+
+
 class TorchRLTD3:
     """Stock ``TD3Loss``, updated as ``sota-implementations/td3/td3.py`` does."""
 
     def __init__(self, obs_dim: int, act_dim: int, batch: TensorDict, loss=None) -> None:
         torch.manual_seed(0)
-        spec = Bounded(-1.0, 1.0, (act_dim,))
-        self.loss = loss or TD3Loss(actor_network=make_td3_actor(obs_dim, spec, HIDDEN),
-                                    qvalue_network=make_critic(obs_dim, act_dim, HIDDEN),
-                                    action_spec=spec, loss_function="l2", num_qvalue_nets=2)
+        self.loss = loss or TD3Loss(**td3_kwargs(obs_dim, act_dim))
         self.loss.make_value_estimator(gamma=0.95)
         self.optim_critic = torch.optim.Adam(self.loss.qvalue_network_params.values(True, True), lr=1e-3)
         self.optim_actor = torch.optim.Adam(self.loss.actor_network_params.values(True, True), lr=1e-3)
@@ -82,11 +88,7 @@ class ShapedStockStepTD3(TorchRLTD3):
 
     def __init__(self, obs_dim: int, act_dim: int, batch: TensorDict, *, potential) -> None:
         torch.manual_seed(0)
-        spec = Bounded(-1.0, 1.0, (act_dim,))
-        loss = PotentialShapingLoss(
-            TD3Loss, potential=potential, actor_network=make_td3_actor(obs_dim, spec, HIDDEN),
-            qvalue_network=make_critic(obs_dim, act_dim, HIDDEN), action_spec=spec,
-            loss_function="l2", num_qvalue_nets=2)
+        loss = PotentialShapingLoss(TD3Loss, potential=potential, **td3_kwargs(obs_dim, act_dim))
         super().__init__(obs_dim, act_dim, batch, loss=loss)
 
 
@@ -99,10 +101,7 @@ class RlshapeTD3(TorchRLTD3):
                  demo_states: TensorDict | None = None, fused: bool = True,
                  fused_adam: bool = True) -> None:
         torch.manual_seed(0)
-        spec = Bounded(-1.0, 1.0, (act_dim,))
-        kwargs = dict(actor_network=make_td3_actor(obs_dim, spec, HIDDEN),
-                      qvalue_network=make_critic(obs_dim, act_dim, HIDDEN), action_spec=spec,
-                      loss_function="l2", num_qvalue_nets=2)
+        kwargs = td3_kwargs(obs_dim, act_dim)
         if potential is None:
             loss = FusedTD3Loss(fused=fused, **kwargs)
         else:

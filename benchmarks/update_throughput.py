@@ -241,11 +241,10 @@ def run_size(obs_dim: int, act_dim: int, algos: list[str], seconds: float, round
         algo = "td3" if "td3" in k else "sac"
         ref_rounds = rates[f"torchrl_{algo}"]
         ref = sum(ref_rounds) / rounds
-        paired = sorted(a / b for a, b in zip(r, ref_rounds))  # round i against round i
+        per_round = [a / b for a, b in zip(r, ref_rounds)]  # round i against round i
         rows[k] = {"updates_per_s": ups, "rounds": r, "ratio_vs_torchrl": ups / ref,
-                   "ratio_rounds": [a / b for a, b in zip(r, ref_rounds)],
-                   "ratio_median": statistics.median(paired),
-                   "ratio_min": paired[0], "ratio_max": paired[-1],
+                   "ratio_rounds": per_round, "ratio_median": statistics.median(per_round),
+                   "ratio_min": min(per_round), "ratio_max": max(per_round),
                    "gflop_per_update": flops[k] / 1e9,
                    "achieved_gflop_s": ups * flops[k] / 1e9,
                    "fraction_of_gemm": ups * flops[k] / gemm_mean}
