@@ -41,12 +41,13 @@ from tensordict import TensorDictBase
 from torchrl.trainers import TrainerHookBase
 
 from rlshape._torchrl import optim_count
+from rlshape.trainers.hook_base import StatelessHook
 from rlshape.trainers.proposal_hooks import (ProposalHandoverHook, ProposalTurnsHook,
                                              ReferenceProposalHook)
 from rlshape.trainers.record_hooks import EvaluationHook, LossLogHook
 
 
-class ShapingReplayHook(TrainerHookBase):
+class ShapingReplayHook(StatelessHook):
     """Feeds a :class:`~rlshape.data.ShapingReplay` from the collector and the
     optimisation steps from it.
 
@@ -114,12 +115,6 @@ class ShapingReplayHook(TrainerHookBase):
         for name, buffer in self._buffers().items():
             buffer.load(Path(path) / name)
 
-    def state_dict(self) -> dict[str, Any]:  # the buffers go through dump/load
-        return {}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        return
-
     def register(self, trainer: Any, name: str = "shaping_replay") -> None:
         trainer.register_op("batch_process", self.extend)
         trainer.register_op("process_optim_batch", self.sample)
@@ -127,7 +122,7 @@ class ShapingReplayHook(TrainerHookBase):
         trainer.register_module(name, self)
 
 
-class DemoActorStates(TrainerHookBase):
+class DemoActorStates(StatelessHook):
     """Adds ``replay.sample_demos()`` states to every actor batch (§4.4.2): the
     actor update of the Trainer's stepper sees the critic batch's RL states
     followed by ``replay.demo_buffer``'s batch size of demo states.
@@ -155,17 +150,11 @@ class DemoActorStates(TrainerHookBase):
     def __call__(self, batch: TensorDictBase) -> TensorDictBase:
         return self.replay.sample_actor(batch, self.keys)
 
-    def state_dict(self) -> dict[str, Any]:
-        return {}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        return
-
     def register(self, trainer: Any, name: str = "demo_actor_states") -> None:
         trainer.optimization_stepper.actor_states = self
 
 
-class ScaleScheduleHook(TrainerHookBase):
+class ScaleScheduleHook(StatelessHook):
     """Tells the loss the step of its k_t schedule (``loss.set_step(t)``).
 
     Args:
@@ -202,12 +191,6 @@ class ScaleScheduleHook(TrainerHookBase):
     def __call__(self) -> None:
         t = self._trainer.collected_frames if self.unit == "frames" else optim_count(self._trainer)
         self.loss.set_step(int(t))
-
-    def state_dict(self) -> dict[str, Any]:
-        return {}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        return
 
     def register(self, trainer: Any, name: str = "scale_schedule") -> None:
         self._trainer = trainer
@@ -265,7 +248,7 @@ class BCPretrainHook(TrainerHookBase):
         trainer.register_module(name, self)
 
 
-class TargetUpdateHook(TrainerHookBase):
+class TargetUpdateHook(StatelessHook):
     """One ``target_updater.step()`` after the optimisation steps of each
     collected batch (Algorithm 2 lines 20-22).
 
@@ -284,12 +267,6 @@ class TargetUpdateHook(TrainerHookBase):
 
     def __call__(self) -> None:
         self.target_updater.step()
-
-    def state_dict(self) -> dict[str, Any]:
-        return {}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        return
 
     def register(self, trainer: Any, name: str = "target_update") -> None:
         trainer.register_op("post_steps", self)

@@ -10,6 +10,8 @@ from typing import Any
 
 from torchrl.trainers import TrainerHookBase
 
+from rlshape.trainers.hook_base import StatelessHook
+
 
 class ReferenceProposalHook(TrainerHookBase):
     """At the Trainer's ``setup`` (after BC pre-training), copy the actor into the
@@ -73,7 +75,7 @@ class ReferenceProposalHook(TrainerHookBase):
         trainer.register_module(name, self)
 
 
-class ProposalHandoverHook(TrainerHookBase):
+class ProposalHandoverHook(StatelessHook):
     """Hand the acting over to π alone once ``at_frames`` env steps are collected
     (:meth:`~rlshape.models.proposals.ProposalPolicy.hand_over`; recipe key
     ``td3.proposal_until``). Checked before each batch's updates, so the next batch
@@ -102,12 +104,6 @@ class ProposalHandoverHook(TrainerHookBase):
         if not self.done and self._trainer.collected_frames >= self.at_frames:
             self.acting.hand_over()
             self.done = True
-
-    def state_dict(self) -> dict[str, Any]:
-        return {}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        return
 
     def register(self, trainer: Any, name: str = "proposal_handover") -> None:
         self._trainer = trainer

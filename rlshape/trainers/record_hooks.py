@@ -10,8 +10,10 @@ from typing import Any, Callable
 from tensordict import TensorDictBase
 from torchrl.trainers import TrainerHookBase
 
+from rlshape.trainers.hook_base import StatelessHook
 
-class LossLogHook(TrainerHookBase):
+
+class LossLogHook(StatelessHook):
     """After each batch, the stepper's latest ``keys`` losses to
     ``recorder.log_scalars`` at the env-step count.
 
@@ -36,12 +38,6 @@ class LossLogHook(TrainerHookBase):
     def __call__(self) -> None:
         last = self._trainer.optimization_stepper.last
         self.recorder.log_scalars({k: last[k] for k in self.keys}, self._trainer.collected_frames)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        return
 
     def register(self, trainer: Any, name: str = "loss_log") -> None:
         self._trainer = trainer
