@@ -182,8 +182,8 @@ def test_a_checkpoint_recorded_in_the_old_flat_layout_resumes(tmp_path):
 
 def test_a_sac_checkpoint_from_before_its_td3_options_resumes(tmp_path):
     """SAC configs recorded before ``experimental.critic_warmup``, ``sac.nstep_clear``,
-    ``bc.val_fraction`` and ``bc.patience`` existed ran with 0, no clearing, no held-out
-    split: they resume with today's defaults, and not with other values."""
+    ``bc.val_fraction``, ``bc.patience`` and ``bc.nll_beta`` existed ran with 0, no
+    clearing, no held-out split and eq 4.14's NLL: they resume with today's defaults, and not with other values."""
     from omegaconf import OmegaConf
 
     from test_trainers import compose
@@ -193,7 +193,7 @@ def test_a_sac_checkpoint_from_before_its_td3_options_resumes(tmp_path):
     current = OmegaConf.to_container(compose(name="sac_shaping"), resolve=True)
     old = json.loads(json.dumps(current))
     del old["experimental"]["critic_warmup"], old["sac"]["nstep_clear"]
-    del old["bc"]["val_fraction"], old["bc"]["patience"]
+    del old["bc"]["val_fraction"], old["bc"]["patience"], old["bc"]["nll_beta"]
     (tmp_path / RUN_CONFIG).write_text(json.dumps(old))
     check_resume_config(tmp_path, current)
     changed = json.loads(json.dumps(current))

@@ -34,6 +34,54 @@ def test_bc_losses_by_hand():
     torch.testing.assert_close(bc_nll_loss(sac, td), -dist.log_prob(td["action"]).mean())  # eq 4.14
 
 
+class _FixedTanhNormal:
+    """A stand-in stochastic actor: π(·|s) = tanh(N(loc, scale)), the same for every state."""
+
+    def __init__(self, loc, scale, low=-1.0, high=1.0):
+        from torchrl.modules import TanhNormal
+
+        self.loc, self.scale = loc, scale
+        self.dist = lambda: TanhNormal(self.loc, self.scale, low=low, high=high, event_dims=1)
+
+    def get_dist(self, td):
+        return self.dist()
+
+
+def test_beta_nll_by_hand():
+    """β = 0 is eq 4.14 itself; β > 0 weights each dimension's NLL by sg(σ²ᵝ):
+    at β = 1 the gradient in μ is (μ − atanh a), whatever σ (Seitzer et al.)."""
+    td = TensorDict({"observation": torch.zeros(2, 3),
+                     "action": torch.tensor([[0.5, -0.25], [0.0, 0.75]])}, [2])
+    loc = torch.tensor([0.2, -0.1], requires_grad=True)
+    scale = torch.tensor([0.5, 2.0], requires_grad=True)
+    actor = _FixedTanhNormal(loc, scale)
+    a = td["action"]
+    u = torch.atanh(a)
+    per_dim = (0.5 * ((u - loc) / scale) ** 2 + torch.log(scale) + 0.5 * torch.log(torch.tensor(2 * torch.pi))
+               + torch.log(1 - a ** 2))  # −log N(atanh a; μ, σ) + log(1 − a²)
+    torch.testing.assert_close(bc_nll_loss(actor, td), per_dim.sum(-1).mean())
+    torch.testing.assert_close(bc_nll_loss(actor, td, beta=0.5),
+                               (scale.detach() * per_dim).sum(-1).mean())
+    loss = bc_nll_loss(actor, td, beta=1.0)
+    grad_loc, grad_scale = torch.autograd.grad(loss, (loc, scale))
+    torch.testing.assert_close(grad_loc, (loc - u).mean(0).detach())
+    # ∂/∂σ of σ²·(−log N) with σ² held: σ²·(1/σ − (u−μ)²/σ³)
+    expected = (scale ** 2 * (1 / scale - (u - loc) ** 2 / scale ** 3)).mean(0).detach()
+    torch.testing.assert_close(grad_scale, expected)
+    # a box other than [−1, 1]: the same terms on the rescaled action, plus log(half)
+    boxed = _FixedTanhNormal(loc, scale, low=torch.tensor([0.0, -2.0]), high=torch.tensor([2.0, 2.0]))
+    td2 = td.clone().set("action", torch.tensor([[1.5, -0.5], [1.0, 1.5]]))
+    dist = boxed.get_dist(td2)
+    torch.testing.assert_close(
+        bc_nll_loss(boxed, td2, low=torch.tensor([0.0, -2.0]), high=torch.tensor([2.0, 2.0]), beta=1e-30),
+        -dist.log_prob(td2["action"]).mean())
+    with pytest.raises(ValueError, match="beta must be >= 0"):
+        bc_nll_loss(actor, td, beta=-0.5)
+    with pytest.raises(ValueError, match="nll_beta must be >= 0"):
+        pretrain_bc(make_sac_actor(2, make_env("reach2d").action_spec, (8,)),
+                    expert_demos("reach2d", 1), nll_beta=float("nan"), progress=False)
+
+
 def test_bc_pretraining_clones_the_reach_expert():
     torch.manual_seed(0)
     demos = expert_demos("reach2d", 5)

@@ -280,6 +280,16 @@ def test_sac_trainer_resumes_in_process(tmp_path):
     assert summary["env_steps"] == 600 and summary["updates"] == 12
 
 
+def test_sac_bc_nll_beta_reaches_pretraining(tmp_path):
+    """``bc.nll_beta`` is the β of SAC's NLL BC (β-NLL); the TD3 recipe's MSE BC has none."""
+    run = build(tmp_path / "sac", "bc.nll_beta=0.5", name="sac_shaping")
+    assert run.bc.pretrain.keywords["criterion"] == "nll"
+    assert run.bc.pretrain.keywords["nll_beta"] == 0.5
+    run = build(tmp_path / "td3")
+    assert run.bc.pretrain.keywords["criterion"] == "mse"
+    assert "nll_beta" not in run.bc.pretrain.keywords
+
+
 def test_sac_takes_the_td3_options_that_apply(tmp_path):
     """``experimental.critic_warmup``, ``sac.nstep_clear`` and BC early stopping
     (``bc.val_fraction`` / ``bc.patience``) work in the SAC recipe as in the TD3 one:
@@ -289,6 +299,7 @@ def test_sac_takes_the_td3_options_that_apply(tmp_path):
                 "bc.val_fraction=0.5", "bc.patience=1", name="sac_shaping")
     assert run.bc.pretrain.keywords["val_fraction"] == 0.5
     assert run.bc.pretrain.keywords["patience"] == 1
+    assert run.bc.pretrain.keywords["nll_beta"] == 0.0  # eq 4.14 unless bc.nll_beta is set
     loss, trainer = run.loss, run.trainer
     params = lambda group: [p.detach().clone() for p in group.values(True, True)]  # noqa: E731
     seen = {}

@@ -129,7 +129,7 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "experimental.bc_anchor_until": optional(count(1)),
     "bc.epochs": count(0), "bc.batch_size": count(1), "bc.lr": positive(),
     "bc.val_fraction": interval(0, 1, open_high=True), "bc.patience": count(1),
-    "bc.only": flag(),
+    "bc.only": flag(), "bc.nll_beta": at_least_zero(),
     "checkpoint.keep": count(1),
     "checkpoint.on_signal": flag(),
     **{f"{algo}.{key}": rule for algo in ("td3", "sac") for key, rule in _ALGO.items()},

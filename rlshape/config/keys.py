@@ -53,6 +53,8 @@ DEFAULTS: dict[str, Any] = {
     "potential.flow_hidden": [256, 256], "potential.flow_transforms": 4, "env.num_envs": 1,
     # the SAC recipe had no BC early stopping and never cleared its n-step buffer
     "bc.val_fraction": 0.0, "bc.patience": 50, "sac.nstep_clear": False,
+    # SAC's NLL BC was eq 4.14 before the β-NLL option
+    "bc.nll_beta": 0.0,
 }
 
 

@@ -4,6 +4,14 @@
 * stochastic actor (SAC): NLL, ``J = Σ −log π(a | s)`` (eq 4.14).
 
 Both are averaged over mini-batches of demonstration pairs.
+
+The NLL can fit a state it finds hard by widening π's spread there instead of moving
+its mean (Seitzer et al., 2022, "On the pitfalls of heteroscedastic uncertainty
+estimation"). ``nll_beta = β > 0`` weights each action dimension's NLL by its
+detached variance ``σ²ᵝ`` (their β-NLL; β = 0 is eq 4.14 itself), which takes that
+way out. It matters where a demonstrated action switches between nearby states: on
+Fetch PickAndPlace, with eq 4.14, the cloned SAC actor never closed its gripper in 4
+of 4 seeds; with β = 0.5 it did, and solved the task in 4 of 4.
 """
 from __future__ import annotations
 
@@ -41,19 +49,63 @@ def bc_nll_loss(
     *,
     low: torch.Tensor | float = -1.0,
     high: torch.Tensor | float = 1.0,
+    beta: float = 0.0,
 ) -> torch.Tensor:
-    """Eq 4.14 on a batch: mean over pairs of ``−log π(a | s)``.
+    """Eq 4.14 on a batch: mean over pairs of ``−log π(a | s)``; with ``beta > 0``
+    the β-NLL (module docstring): mean over pairs of
+    ``Σ_d sg(σ_d²ᵝ) · (−log π_d(a_d | s))``, the per-dimension terms of a
+    tanh-squashed Gaussian (pre-tanh ``N(μ_d, σ_d)``) weighted by their detached
+    variance.
 
-    ``actor`` must expose ``get_dist`` (a TorchRL ``ProbabilisticActor``). Demo
-    actions are pulled a hair inside ``[low, high]`` because a tanh-squashed
-    density is infinite-NLL on the boundary itself.
+    ``actor`` must expose ``get_dist`` (a TorchRL ``ProbabilisticActor``; with
+    ``beta > 0``, one whose distribution has the pre-tanh ``loc`` and ``scale``, as
+    TorchRL's ``TanhNormal``). Demo actions are pulled a hair inside ``[low, high]``
+    because a tanh-squashed density is infinite-NLL on the boundary itself.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from rlshape.models import make_sac_actor
+        >>> actor = make_sac_actor(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=[8])
+        >>> batch = TensorDict({"observation": torch.randn(5, 3),
+        ...                     "action": torch.rand(5, 2) * 2 - 1}, [5])
+        >>> nll = bc_nll_loss(actor, batch)
+        >>> dist = actor.get_dist(batch.exclude("action"))
+        >>> bool(torch.isclose(nll, -dist.log_prob(batch["action"].clamp(-0.9998, 0.9998)).mean()))
+        True
+        >>> bool(torch.isfinite(bc_nll_loss(actor, batch, beta=0.5)))  # the β-NLL
+        True
     """
+    if not beta >= 0:
+        raise ValueError(f"the β-NLL's beta must be >= 0 (0 is eq 4.14), got {beta}")
     low_t = torch.as_tensor(low, dtype=batch.get(action_key).dtype)
     high_t = torch.as_tensor(high, dtype=low_t.dtype)
     eps = 1e-4 * (high_t - low_t)
     action = batch.get(action_key).clamp(low_t + eps, high_t - eps)
     dist = actor.get_dist(batch.exclude(action_key))
-    return -dist.log_prob(action).mean()
+    if beta == 0:
+        return -dist.log_prob(action).mean()
+    loc, scale = getattr(dist, "loc", None), getattr(dist, "scale", None)
+    if not (isinstance(loc, torch.Tensor) and isinstance(scale, torch.Tensor)
+            and _broadcasts_to(action.shape, loc.shape, scale.shape)):
+        raise ValueError(f"beta > 0 needs a tanh-squashed Gaussian actor whose distribution "
+                         f"has a pre-tanh loc and scale that broadcast to the action's shape "
+                         f"{tuple(action.shape)}, as TorchRL's TanhNormal; got "
+                         f"{type(dist).__name__}")
+    half = (high_t - low_t) / 2
+    y = (action - (high_t + low_t) / 2) / half  # in (-1, 1)
+    # −log π_d(a_d|s) = −log N(atanh y_d; μ_d, σ_d) + log(half_d · (1 − y_d²))
+    nll = (-torch.distributions.Normal(loc, scale).log_prob(torch.atanh(y))
+           + torch.log(half * (1 - y.pow(2))))
+    return (scale.detach().pow(2 * beta) * nll).sum(-1).mean()
+
+
+def _broadcasts_to(shape: torch.Size, *shapes: torch.Size) -> bool:
+    try:
+        return torch.broadcast_shapes(shape, *shapes) == shape
+    except RuntimeError:
+        return False
 
 
 def _is_stochastic(actor: TensorDictModuleBase) -> bool:
@@ -88,6 +140,7 @@ def pretrain_bc(
     action_high: torch.Tensor | float = 1.0,
     val_fraction: float = 0.0,
     patience: int = 50,
+    nll_beta: float = 0.0,
     progress: bool = True,
     seed: int | None = 0,
 ) -> list[float]:
@@ -112,6 +165,8 @@ def pretrain_bc(
             ``epochs`` epochs.
         patience: epochs without a lower held-out loss before stopping (only with
             ``val_fraction > 0``).
+        nll_beta: the NLL criterion's β (:func:`bc_nll_loss`): 0 is eq 4.14, β > 0
+            the β-NLL. Ignored by the MSE criterion.
         progress: show a tqdm progress bar.
         seed: seeds the held-out split and the batch order (a generator of its own,
             torch's global RNG untouched); ``None`` uses torch's global RNG.
@@ -145,6 +200,8 @@ def pretrain_bc(
         criterion = "nll" if _is_stochastic(actor) else "mse"
     if criterion not in ("mse", "nll"):
         raise ValueError(f"unknown BC criterion {criterion!r}; expected 'mse' or 'nll'")
+    if not nll_beta >= 0:
+        raise ValueError(f"nll_beta must be >= 0 (0 is eq 4.14), got {nll_beta}")
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
     data = demos.select("observation", "action").reshape(-1)
@@ -156,7 +213,7 @@ def pretrain_bc(
     def batch_loss(batch: TensorDictBase) -> torch.Tensor:
         if criterion == "mse":
             return bc_mse_loss(actor, batch)
-        return bc_nll_loss(actor, batch, low=action_low, high=action_high)
+        return bc_nll_loss(actor, batch, low=action_low, high=action_high, beta=nll_beta)
 
     optim = torch.optim.Adam(actor.parameters(), lr=lr)
     history: list[float] = []

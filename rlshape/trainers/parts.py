@@ -72,7 +72,8 @@ def make_networks(cfg: Any, task: Any, device: Any) -> Networks:
         bc_kwargs.update(criterion="mse")
     else:
         actor = make_sac_actor(obs_dim, spec, section.hidden, device=device, obs_stats=stats)
-        bc_kwargs.update(criterion="nll", action_low=spec.space.low, action_high=spec.space.high)
+        bc_kwargs.update(criterion="nll", action_low=spec.space.low, action_high=spec.space.high,
+                         nll_beta=setting(cfg, "bc.nll_beta"))
     critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
                          layer_norm=bool(setting(cfg, "experimental.critic_layer_norm")),
                          obs_stats=stats, initial_value=critic_start(cfg, section))
