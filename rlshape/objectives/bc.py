@@ -9,9 +9,11 @@ The NLL can fit a state it finds hard by widening π's spread there instead of m
 its mean (Seitzer et al., 2022, "On the pitfalls of heteroscedastic uncertainty
 estimation"). ``nll_beta = β > 0`` weights each action dimension's NLL by its
 detached variance ``σ²ᵝ`` (their β-NLL; β = 0 is eq 4.14 itself), which takes that
-way out. It matters where a demonstrated action switches between nearby states: on
-Fetch PickAndPlace, with eq 4.14, the cloned SAC actor never closed its gripper in 4
-of 4 seeds; with β = 0.5 it did, and solved the task in 4 of 4.
+way out. It matters where a demonstrated action switches between nearby states. On
+Fetch PickAndPlace (sub-optimal demos, 200 epochs, 4 seeds), where the gripper command
+flips from +1 to −1 as the fingers reach the object, eq 4.14's clone put a gripper σ of
+3.1–4.5 at those states (0.04–0.2 elsewhere), never commanded closing there, and solved
+none of its rollouts; the β = 0.5 clone closed the gripper and solved all of them.
 """
 from __future__ import annotations
 

@@ -1,0 +1,5 @@
+- env=peg3d
+- demos.quality=suboptimal
+- seed=1
+- progress=false
+- checkpoint.every=40000
