@@ -8,7 +8,7 @@ Both are averaged over mini-batches of demonstration pairs.
 The NLL can fit a state it finds hard by widening π's spread there instead of moving
 its mean (Seitzer et al., 2022, "On the pitfalls of heteroscedastic uncertainty
 estimation"). ``nll_beta = β > 0`` weights each action dimension's NLL by its
-detached variance ``σ²ᵝ`` (their β-NLL; β = 0 is eq 4.14 itself), which takes that
+detached variance ``σ²ᵝ`` (their β-NLL; β = 0 is eq 4.14 itself), which closes that
 way out. It matters where a demonstrated action switches between nearby states. On
 Fetch PickAndPlace (sub-optimal demos, 200 epochs, 4 seeds), where the gripper command
 flips from +1 to −1 as the fingers reach the object, eq 4.14's clone put a gripper σ of
