@@ -1,0 +1,6 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- seed=0
+- progress=false
+- checkpoint.every=40000
+- bc.nll_beta=0.5
