@@ -1,0 +1,3 @@
+- seed=0
+- progress=false
+- bc.nll_beta=0.5
