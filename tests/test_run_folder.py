@@ -183,7 +183,8 @@ def test_a_checkpoint_recorded_in_the_old_flat_layout_resumes(tmp_path):
 def test_a_sac_checkpoint_from_before_its_td3_options_resumes(tmp_path):
     """SAC configs recorded before ``experimental.critic_warmup``, ``sac.nstep_clear``,
     ``bc.val_fraction``, ``bc.patience`` and ``bc.nll_beta`` existed ran with 0, no
-    clearing, no held-out split and eq 4.14's NLL: they resume with today's defaults, and not with other values."""
+    clearing, no held-out split and eq 4.14's NLL: they resume with today's defaults,
+    and not with other values."""
     from omegaconf import OmegaConf
 
     from test_trainers import compose

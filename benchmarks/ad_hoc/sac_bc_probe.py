@@ -45,7 +45,8 @@ def probe(beta: float, seed: int, episodes: int, epochs: int) -> dict:
         states = demos.select("observation").clone()
         pred, action = actor(states)["action"], demos["action"]
         out["abs_error_per_dim"] = (pred - action).abs().mean(0).tolist()
-        out["gripper_sign_agreement"] = float(((pred[:, 3] > 0) == (action[:, 3] > 0)).float().mean())
+        agrees = (pred[:, 3] > 0) == (action[:, 3] > 0)  # the gripper command's sign
+        out["gripper_sign_agreement"] = float(agrees.float().mean())
         scale = actor.get_dist(states).scale
         out["scale_median_per_dim"] = scale.median(0).values.tolist()
         # the gripper's σ where the demonstrated command switches to closing: a −1 after a
@@ -55,8 +56,7 @@ def probe(beta: float, seed: int, episodes: int, epochs: int) -> dict:
         switch[1:] = (grip[1:] < 0) & (grip[:-1] > 0)
         out["gripper_switches"] = int(switch.sum())
         out["gripper_scale_at_switch_median"] = float(scale[switch, 3].median())
-        out["gripper_sign_agreement_at_switch"] = float(
-            ((pred[:, 3] > 0) == (action[:, 3] > 0))[switch].float().mean())
+        out["gripper_sign_agreement_at_switch"] = float(agrees[switch].float().mean())
         success, lowest_grip, lifted = [], [], []
         for episode in range(episodes):
             env.set_seed(1000 + episode)
