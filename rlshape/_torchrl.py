@@ -9,8 +9,9 @@ TorchRL no longer has one (the pin is ``torchrl<0.15``):
 
 * losses: the priority weight and loss reduction of ``LossModule``, the cached
   vmapped critic calls of ``TD3Loss`` / ``SACLoss`` (:data:`VMAPPED_CRITIC_CALLS`)
-  and the two construction steps a subclass hooks into (``_make_vmap``,
-  ``_set_in_keys``; see :class:`LossHooks`);
+  the two construction steps a subclass hooks into (``_make_vmap``,
+  ``_set_in_keys``; see :class:`LossHooks`) and SAC's critic target
+  (``_compute_target_v2``; see :class:`SACTargetHook`);
 * target updates: the source and target names of TorchRL's ``TargetNetUpdater``
   (:func:`target_pairs`, for :class:`rlshape.optim.SoftUpdate`);
 * modules: ``MLP``'s output reshape flag and ``TanhModule``'s bounds (the fused
@@ -40,6 +41,7 @@ PRIVATE_NAMES: tuple[tuple[str, str, str], ...] = (
     ("SACLoss", "_vmap_qnetworkN0", "Φ outside the vmap; fused SAC critic calls"),
     ("SACLoss", "_vmap_qnetwork00", "the same, SAC v1"),
     ("SACLoss", "_version", "which of the two SAC calls exist (vmapped_critic_calls)"),
+    ("SACLoss", "_compute_target_v2", "the critic target with a bootstrap proposal (SACTargetHook)"),
     ("MLP", "_reshape_out", "fused networks skip MLPs that reshape their output"),
     ("TanhModule", "non_trivial, clamp, <out_key>_low/_high", "fused deterministic actor"),
     ("TensorDictParams", "_parameters, _buffers", "PlainParams reads weights without lookups"),
@@ -73,7 +75,7 @@ def vmapped_critic_calls(loss: LossModule) -> list[tuple[str, bool]]:
     """The base loss's vmapped critic calls (:data:`VMAPPED_CRITIC_CALLS`)."""
     for base, calls in VMAPPED_CRITIC_CALLS.items():
         if isinstance(loss, base):
-            if base is SACLoss and getattr(loss, "_version", 2) != 1:
+            if base is SACLoss and sac_version(loss) != 1:
                 calls = calls[:1]
             return list(calls)
     return []
@@ -115,6 +117,31 @@ class LossHooks:
     def refresh_in_keys(self) -> None:
         """Recompute the in_keys (e.g. after the critic's in_keys changed)."""
         self._set_in_keys()
+
+
+class SACTargetHook:
+    """Mixin for subclasses of TorchRL's ``SACLoss`` (v2): a public-named hook on the
+    critic target. :meth:`adjust_target` gets the batch and the target SAC computed
+    (``r + γ(1−term)·(min_i Q'_i(s', a') − α log π(a'|s'))``, eq 4.9, ``[*B]``) and
+    returns the target the critic loss regresses on."""
+
+    def _compute_target_v2(self, tensordict: TensorDictBase) -> torch.Tensor:
+        return self.adjust_target(tensordict, super()._compute_target_v2(tensordict))
+
+    def adjust_target(self, tensordict: TensorDictBase, target: torch.Tensor) -> torch.Tensor:
+        """The critic target from SAC's own ``target`` (default: unchanged)."""
+        return target
+
+
+def sac_critic_call(loss: SACLoss) -> Callable:
+    """SACLoss's cached call of the critic over its copies, ``(tensordict, params) ->
+    {state_action_value: [C, *B, 1]}`` (as wrapped by rlshape: fused, Φ added)."""
+    return critic_call(loss, "_vmap_qnetworkN0")
+
+
+def sac_version(loss: SACLoss) -> int:
+    """1 for SAC with a state-value network, 2 for SAC without (TorchRL's default)."""
+    return int(getattr(loss, "_version", 2))
 
 
 def keys_as_properties_on_bases(cls: type) -> None:
@@ -201,8 +228,8 @@ def optim_count(trainer: Any) -> int:
     return int(trainer._optim_count)
 
 
-__all__ = ["LossHooks", "MultiStepWindow", "PRIVATE_NAMES", "VMAPPED_CRITIC_CALLS",
-           "critic_call", "keys_as_properties_on_bases",
+__all__ = ["LossHooks", "MultiStepWindow", "PRIVATE_NAMES", "SACTargetHook",
+           "VMAPPED_CRITIC_CALLS", "critic_call", "keys_as_properties_on_bases",
            "mlp_reshapes_output", "optim_count", "own_tensor_dicts", "priority_weight",
-           "reduce_loss", "replace_critic_call", "tanh_squash", "target_pairs",
+           "reduce_loss", "replace_critic_call", "sac_critic_call", "sac_version", "tanh_squash", "target_pairs",
            "vmapped_critic_calls"]

@@ -127,7 +127,8 @@ def test_no_other_module_uses_private_torchrl_names():
     names = {"_maybe_get_priority_weight", "_reduce_loss", "_make_vmap", "_set_in_keys",
              "_cached_detach_qvalue_network_params", "_vmap_qvalue_network00",
              "_vmap_qnetworkN0", "_vmap_qnetwork00", "_reshape_out", "_multi_step_func",
-             "_append_tensordict", "_inv_call", "_optim_count", "non_trivial"}
+             "_append_tensordict", "_inv_call", "_optim_count", "non_trivial",
+             "_compute_target_v2"}
     offenders = []
     for path in ROOT.rglob("*.py"):
         if path.name == "_torchrl.py":

@@ -78,6 +78,9 @@ sac:
   nstep: ${env.nstep}
   nstep_buffer_size: 10000
   nstep_clear: false     # true: empty the n-step buffer after every epoch (as td3.nstep_clear, Algorithm 2 l.23)
+  proposal: none         # bc: a frozen copy of the BC actor competes with π in acting and in the critic target, the critic picking the better by Q̃+k·Φ (as td3.proposal; IBRL, not in the thesis); auto: bc for shaped runs with BC-init; none: SAC's own target
+  proposal_rule: confident # as td3.proposal_rule
+  proposal_until: 120000 # env steps after which π acts (and is evaluated) alone; the critic target keeps the proposal; null: never
 
 logger:
   backends: auto

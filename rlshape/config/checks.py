@@ -218,7 +218,7 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     is not above ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in
     ``[0, 1)``; ``td3.target_update`` is ``epoch``, ``step`` or ``auto``;
     ``potential.auto_scale.rule`` is ``drop`` or ``gradient``; ``bc.only`` and
-    ``td3.proposal=bc`` have BC epochs; ``td3.critic_init``,
+    ``td3.proposal=bc`` / ``sac.proposal=bc`` have BC epochs; ``td3.critic_init``,
     ``experimental.return_bound`` and ``td3.proposal_rule`` are among their
     choices, and the TD3-only options are not set for SAC.
     """
@@ -282,18 +282,18 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     elif anchor and _integer(batch) and batch == 0:
         problems.append("experimental.bc_anchor draws its demo pairs from the actor's demo "
                         f"batch: {algo}.demo_batch_size must be > 0")
-    proposal = section.get("proposal", "none") if algo == "td3" else "none"
+    proposal = section.get("proposal", "none")
     if proposal not in PROPOSALS:
-        problems.append(f"td3.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")
+        problems.append(f"{algo}.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")
     elif section.get("proposal_rule", "confident") not in SELECTION_RULES:
-        problems.append(f"td3.proposal_rule={section.get('proposal_rule')!r} must be one of "
+        problems.append(f"{algo}.proposal_rule={section.get('proposal_rule')!r} must be one of "
                         f"{', '.join(SELECTION_RULES)}")
-    elif not ((until := setting(cfg, "td3.proposal_until")) is None
+    elif not ((until := setting(cfg, f"{algo}.proposal_until")) is None
               or (type(until) is int and until > 0)):  # not a bool, not a float
-        problems.append(f"td3.proposal_until={until!r} must be a number of env steps > 0 "
+        problems.append(f"{algo}.proposal_until={until!r} must be a number of env steps > 0 "
                         "or null (never)")
     elif proposal == "bc" and (bc is None or bc.epochs <= 0):
-        problems.append("td3.proposal=bc needs bc.epochs > 0 (the reference is the BC actor)")
+        problems.append(f"{algo}.proposal=bc needs bc.epochs > 0 (the reference is the BC actor)")
     if bc is not None and bc.get("only") and bc.get("epochs", 1) <= 0:
         problems.append("bc.only=true needs bc.epochs > 0 (it evaluates the BC-trained actor)")
     every = (cfg.get("checkpoint") or {}).get("every")

@@ -50,6 +50,7 @@ DEFAULTS: dict[str, Any] = {
     "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
     "experimental.return_bound": "none", "experimental.bc_anchor": None,
     "experimental.bc_anchor_until": None, "td3.proposal_until": None,
+    "sac.proposal_until": None,
     "potential.flow_hidden": [256, 256], "potential.flow_transforms": 4, "env.num_envs": 1,
     # the SAC recipe had no BC early stopping and never cleared its n-step buffer
     "bc.val_fraction": 0.0, "bc.patience": 50, "sac.nstep_clear": False,

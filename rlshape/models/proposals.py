@@ -20,7 +20,9 @@ actor's, and the critic decides between them by the *total* value
   π_ref and by π in turn (:class:`~rlshape.trainers.hooks.ProposalTurnsHook`), and
   π alone is evaluated;
 * bootstrap target (eq 4.6): ``ỹ = r − k·Φ(s,a) + γ(1−term)·max_{a' ∈ {π'(s')+ε,
-  π_ref(s')}} min_i Q'_tot,i(s', a')`` (:meth:`rlshape.objectives.fused_td3.FusedTD3.set_bootstrap_proposal`).
+  π_ref(s')}} min_i Q'_tot,i(s', a')`` (:meth:`rlshape.objectives.fused_td3.FusedTD3.set_bootstrap_proposal`);
+  SAC (recipe key ``sac.proposal``): the larger of SAC's soft target and the
+  reference's (:mod:`rlshape.objectives.sac_proposal`).
 
 The RL actor's own loss is unchanged (eq 4.7). :meth:`ProposalPolicy.hand_over` ends
 the competition in acting and evaluation: from then on π acts alone, as the thesis's
@@ -61,7 +63,7 @@ SELECTION_RULES = ("confident", "greedy", "turns")
 
 
 class ReferenceProposal(torch.nn.Module):
-    """A frozen copy of a deterministic actor that proposes actions.
+    """A frozen copy of an actor that proposes actions.
 
     Args:
         actor: the actor to copy (``"observation"`` → ``"action"``, or its own
@@ -69,7 +71,11 @@ class ReferenceProposal(torch.nn.Module):
             BC pre-training; the copy is never trained.
 
     Calling it on an observation tensor ``[*B, obs_dim]`` returns the proposed
-    action ``[*B, act_dim]``. Its weights are in its ``state_dict`` (checkpoints).
+    action ``[*B, act_dim]``. A stochastic actor's copy (SAC) acts as the actor
+    does under TorchRL's exploration type: a sample while collecting, its mode in
+    evaluation (and in SAC's critic target,
+    :class:`~rlshape.objectives.sac_proposal.SACProposal`). Its weights are in its
+    ``state_dict`` (checkpoints).
     """
 
     def __init__(self, actor: TensorDictModuleBase) -> None:
@@ -97,8 +103,9 @@ class ProposalPolicy(TensorDictModuleBase):
     Args:
         actor: the RL actor π (a TensorDictModule writing ``action_key``).
         proposal: the frozen reference (:class:`ReferenceProposal`).
-        loss: a TD3 loss with :meth:`~rlshape.objectives.fused_td3.FusedTD3.action_values`
-            (``FusedTD3Loss`` or ``PotentialShapingLoss(TD3Loss, ...)``), whose
+        loss: a loss with ``action_values`` (TD3:
+            :meth:`~rlshape.objectives.fused_td3.FusedTD3.action_values`; SAC:
+            :meth:`~rlshape.objectives.sac_proposal.SACProposal.action_values`), whose
             online critics score the two candidates.
         rule: ``"confident"``: π where ``min_i Q_tot,i(s, π(s)) > max_i
             Q_tot,i(s, π_ref(s))``; ``"greedy"``: π where ``min_i Q_tot,i(s, π(s)) >=
@@ -119,7 +126,7 @@ class ProposalPolicy(TensorDictModuleBase):
             raise ValueError(f"rule={rule!r} must be one of {', '.join(SELECTION_RULES)}")
         self.rule = rule
         if not hasattr(loss, "action_values"):
-            raise TypeError(f"ProposalPolicy needs a TD3 loss with action_values(); "
+            raise TypeError(f"ProposalPolicy needs a TD3 or SAC loss with action_values(); "
                             f"{type(loss).__name__} has none")
         self.actor, self.proposal = actor, proposal
         object.__setattr__(self, "_loss", loss)  # not a submodule: no second copy in state_dict

@@ -24,6 +24,7 @@ from torchrl.objectives import SACLoss
 from rlshape._torchrl import (LossHooks, critic_call, keys_as_properties_on_bases,
                               replace_critic_call, vmapped_critic_calls)
 from rlshape.models.plans import MLPPlan, module_names, probe_critic
+from rlshape.objectives.sac_proposal import SACProposal
 
 __all__ = ["FusedCriticCall", "FusedSACLoss", "fuse_critic_calls"]
 
@@ -85,10 +86,11 @@ def fuse_critic_calls(loss: Any, critic: TensorDictModuleBase, prefix: tuple,
     return True
 
 
-class FusedSACLoss(LossHooks, SACLoss):
+class FusedSACLoss(SACProposal, LossHooks, SACLoss):
     """TorchRL's :class:`~torchrl.objectives.SACLoss` (no potential) whose critic
     copies run as one batched computation (:class:`FusedCriticCall`); same
-    constructor (``fused=False``: TorchRL's vmap), losses, parameters and ``forward``."""
+    constructor (``fused=False``: TorchRL's vmap), losses, parameters and ``forward``.
+    It takes a bootstrap proposal (:class:`~rlshape.objectives.sac_proposal.SACProposal`)."""
 
     def __new__(cls, *args: Any, **kwargs: Any):
         keys_as_properties_on_bases(cls)

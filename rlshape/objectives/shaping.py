@@ -58,6 +58,7 @@ from rlshape.objectives.shaped_critic import (
 )
 from rlshape.objectives.fused_sac import fuse_critic_calls
 from rlshape.objectives.fused_td3 import FusedTD3, fused_option
+from rlshape.objectives.sac_proposal import SACProposal
 from rlshape.models.plans import tensordict_of
 from rlshape.potentials.base import PotentialBase
 from rlshape.schedules import Schedule, make_schedule
@@ -384,8 +385,10 @@ class ShapedTD3Loss(PotentialShapingLoss, FusedTD3, TD3Loss):
         return self._shared.scale * phi if scaled else phi
 
 
-class ShapedSACLoss(PotentialShapingLoss, SACLoss):
-    """SAC + shaping (eq 4.8–4.11); build it through :class:`PotentialShapingLoss`."""
+class ShapedSACLoss(SACProposal, PotentialShapingLoss, SACLoss):
+    """SAC + shaping (eq 4.8–4.11); build it through :class:`PotentialShapingLoss`.
+    A bootstrap proposal (:class:`~rlshape.objectives.sac_proposal.SACProposal`)
+    is scored by ``Q̃_i + k_t·Φ``."""
 
     def __init__(self, base_loss_cls: type[LossModule] = SACLoss, **kwargs: Any) -> None:
         PotentialShapingLoss.__init__(self, base_loss_cls, **kwargs)

@@ -32,20 +32,22 @@ REFERENCE_ACTOR_LR = 1e-4
 THESIS_ACTOR_LR = 1e-3
 
 
-def shaped_from_bc(cfg: Any) -> bool:
-    """A TD3 run with a potential, BC pre-training and no TD3+BC(λ) term: the runs
-    on which the ``auto`` options are on."""
-    return ("td3" in cfg and cfg.potential.kind not in (None, "none") and cfg.bc.epochs > 0
+def shaped_from_bc(cfg: Any, algo: str = "td3") -> bool:
+    """A run of ``algo`` (``"td3"``, or ``"sac"``) with a potential, BC pre-training
+    and no TD3+BC(λ) term: the runs on which the ``auto`` options are on."""
+    return (algo in cfg and cfg.potential.kind not in (None, "none") and cfg.bc.epochs > 0
             and setting(cfg, "method.bc_lambda") is None and not cfg.bc.get("only", False))
 
 
 def use_proposal(cfg: Any) -> bool:
-    """Whether a TD3 recipe config uses the BC actor as an action proposal:
-    ``td3.proposal=bc``, or ``auto`` on a shaped, BC-initialised run."""
-    if "td3" not in cfg:
+    """Whether a recipe config uses the BC actor as an action proposal:
+    ``td3.proposal=bc`` (``sac.proposal=bc`` in the SAC recipe), or ``auto`` on a
+    shaped, BC-initialised run."""
+    algo = "td3" if "td3" in cfg else "sac"
+    if algo not in cfg:
         return False
-    choice = cfg.td3.get("proposal", "none")
-    return shaped_from_bc(cfg) if choice == "auto" else choice == "bc"
+    choice = cfg[algo].get("proposal", "none")
+    return shaped_from_bc(cfg, algo) if choice == "auto" else choice == "bc"
 
 
 def use_return_bound(cfg: Any) -> bool:

@@ -9,7 +9,7 @@
    stock loss without a potential, with its target updater and optimisers;
 3. :func:`make_replay_and_policy`: the buffers of Algorithm 2 (1-step, n-step, demo
    states, demo transitions, Φ(s,a) cached at insertion) and the policy that acts
-   (TD3: the actor, or π against the frozen BC reference, with exploration noise);
+   (the actor, or π against the frozen BC reference; TD3 adds exploration noise);
 4. :func:`make_stepper`: one optimisation step of the Trainer (TD3 with its actor
    objective and target-update mode, or SAC).
 """
@@ -144,7 +144,8 @@ def make_replay_and_policy(cfg: Any, loss: Any, actor: Any, potential: Any, demo
             demos=demos if potential is not None or fraction > 0 else None,
             demo_batch_size=section.demo_batch_size if potential is not None else 0,
             potential=potential, demo_critic_fraction=fraction, device=device)
-        return ReplayParts(replay, actor, None, actor)
+        acting, reference = _proposal(cfg, section, loss, actor)
+        return ReplayParts(replay, acting, reference, acting)
     actor_demos = potential is not None or is_hybrid(cfg)  # demo states in the actor update
     critic_demos = actor_demos or cfg.bc.epochs > 0
     bounded = use_return_bound(cfg)
@@ -158,16 +159,23 @@ def make_replay_and_policy(cfg: Any, loss: Any, actor: Any, potential: Any, demo
         device=device)
     if bounded:  # y ← max(y, G_t of the demos), a lower bound on Q*
         loss.set_return_bound(RETURN_BOUND_KEY)
-    # IBRL-style proposals: a frozen copy of the BC actor competes with π (proposals.py)
-    acting, reference = actor, None
-    if use_proposal(cfg):
-        reference = ReferenceProposal(actor)
-        loss.set_bootstrap_proposal(reference)
-        acting = ProposalPolicy(actor, reference, loss,
-                                rule=section.get("proposal_rule", "confident"))
+    acting, reference = _proposal(cfg, section, loss, actor)
     policy = make_exploration_policy(acting, action_spec, noise_std=section.exploration_noise,
                                      random_prob=section.random_action_prob, device=device)
     return ReplayParts(replay, acting, reference, policy)
+
+
+def _proposal(cfg: Any, section: Any, loss: Any, actor: Any) -> tuple[Any, Any]:
+    """``(acting policy, reference)``: with the proposal option (IBRL-style,
+    :mod:`rlshape.models.proposals`), a frozen copy of the BC actor competes with π
+    in the bootstrap target and in acting; else ``(actor, None)``. SAC's reference
+    and π sample their actions while collecting (SAC explores by its own noise)."""
+    if not use_proposal(cfg):
+        return actor, None
+    reference = ReferenceProposal(actor)
+    loss.set_bootstrap_proposal(reference)
+    return ProposalPolicy(actor, reference, loss,
+                          rule=section.get("proposal_rule", "confident")), reference
 
 
 def bc_anchor_schedule(cfg: Any) -> LinearDecaySchedule:

@@ -72,8 +72,9 @@ def register_hooks(trainer: Any, cfg: Any, *, task: Any, nets: Networks, parts: 
                             target_updater)
         bc.register(trainer)
     if reference is not None:  # after BC: the reference is the BC actor, then frozen
-        ReferenceProposalHook(reference, actor, replay=replay, loss=loss).register(trainer)
-        until = setting(cfg, "td3.proposal_until")
+        cached = loss if hasattr(loss, "bootstrap_cache") else None  # TD3 stores π_ref(s')
+        ReferenceProposalHook(reference, actor, replay=replay, loss=cached).register(trainer)
+        until = setting(cfg, f"{algo}.proposal_until")
         if until is not None:  # then π acts alone (acting is the ProposalPolicy)
             ProposalHandoverHook(acting, at_frames=int(until)).register(trainer)
     turns = isinstance(acting, ProposalPolicy) and acting.rule == "turns"

@@ -1,0 +1,87 @@
+"""A frozen reference policy in SAC's critic target, and the critic's scores for acting.
+
+The SAC counterpart of TD3's bootstrap proposal
+(:meth:`rlshape.objectives.fused_td3.FusedTD3.set_bootstrap_proposal`; IBRL, Hu et
+al. 2023; not in the thesis). With a proposal ``π_ref`` (e.g. a frozen copy of the
+BC actor, :class:`~rlshape.models.proposals.ReferenceProposal`, read at its mode),
+the soft critic target of eq 4.9 becomes the larger of SAC's own and the
+reference's:
+
+``y = max(r + γ(1−term)·(min_i Q'_tot,i(s', a') − α log π(a'|s')),
+r + γ(1−term)·min_i Q'_tot,i(s', π_ref(s')))``, with ``a' ~ π(·|s')``,
+
+``Q_tot = Q̃ + k_t·Φ`` with a potential (eq 3.20) and ``Q`` without. Both targets
+come from the loss's own TD(0) estimator, which is increasing in the next-state
+value, so this is the TD(0) target of the larger next-state value. The reference's
+action carries no entropy term: it is one action, not a distribution. The actor's
+loss (eq 4.11) and α's are unchanged.
+
+:meth:`SACProposal.action_values` scores candidate actions with the online critics,
+for :class:`~rlshape.models.proposals.ProposalPolicy`, which lets the critics choose
+between π and π_ref when acting.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives.value import TD0Estimator
+
+from rlshape._torchrl import SACTargetHook, sac_critic_call, sac_version
+
+__all__ = ["SACProposal"]
+
+
+class SACProposal(SACTargetHook):
+    """Mixin over TorchRL's ``SACLoss`` (v2): a bootstrap proposal in the critic
+    target (module docstring) and :meth:`action_values`. Used by
+    :class:`~rlshape.objectives.ShapedSACLoss` and
+    :class:`~rlshape.objectives.FusedSACLoss`."""
+
+    def set_bootstrap_proposal(self, proposal: Callable[[Tensor], Tensor] | None) -> None:
+        """Let ``proposal(s') -> a'`` compete with π in the critic target (module
+        docstring); it is called at its deterministic mode. ``None`` restores SAC's
+        target. Needs SAC v2 (no state-value network) and a TD(0) value estimator."""
+        if proposal is not None and sac_version(self) != 2:
+            raise ValueError("a bootstrap proposal needs SAC v2 (SACLoss without a "
+                             "value_network)")
+        object.__setattr__(self, "bootstrap_proposal", proposal)
+
+    def adjust_target(self, tensordict: TensorDictBase, target: Tensor) -> Tensor:
+        proposal = self.__dict__.get("bootstrap_proposal")
+        if proposal is None:
+            return target
+        estimator = self.value_estimator
+        if not isinstance(estimator, TD0Estimator):
+            raise ValueError(f"a bootstrap proposal needs the TD(0) value estimator; this "
+                             f"loss has {type(estimator).__name__}")
+        with torch.no_grad():
+            next_td = tensordict.get("next")
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                action = proposal(next_td.get(proposal.in_key))
+            value = self._copy_values(next_td, action, self.target_qvalue_network_params).min(0)[0]
+            td = tensordict.clone(False)
+            td.set(("next", estimator.tensor_keys.value), value.unsqueeze(-1))
+            reference = estimator.value_estimate(td).squeeze(-1)
+        return torch.maximum(target, reference)
+
+    @torch.no_grad()
+    def action_values(self, tensordict: TensorDictBase, actions: list[Tensor], *,
+                      copies: bool = False) -> Tensor:
+        """``min_i Q_tot,i(s, a)`` of the online critics for each candidate action in
+        ``actions`` (each ``[*B, act_dim]``, states from ``tensordict``):
+        ``[len(actions), *B]``; with ``copies=True`` every copy's value,
+        ``[len(actions), num_qvalue_nets, *B]``."""
+        params = self.qvalue_network_params
+        values = torch.stack([self._copy_values(tensordict, a, params) for a in actions])
+        return values if copies else values.min(1)[0]
+
+    def _copy_values(self, tensordict: TensorDictBase, action: Tensor, params) -> Tensor:
+        """Every critic copy's ``Q_tot`` at ``(s, action)``: ``[C, *B]``."""
+        keys = [k for k in self.qvalue_network.in_keys if k != getattr(self, "cache_key", None)]
+        td = tensordict.select(*keys, strict=False).set(self.tensor_keys.action, action)
+        out = sac_critic_call(self)(td, params)  # fused, and Φ added where shaped
+        return out.get(self.tensor_keys.state_action_value).squeeze(-1)
