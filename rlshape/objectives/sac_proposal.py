@@ -39,7 +39,26 @@ class SACProposal(SACTargetHook):
     """Mixin over TorchRL's ``SACLoss`` (v2): a bootstrap proposal in the critic
     target (module docstring) and :meth:`action_values`. Used by
     :class:`~rlshape.objectives.ShapedSACLoss` and
-    :class:`~rlshape.objectives.FusedSACLoss`."""
+    :class:`~rlshape.objectives.FusedSACLoss`.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.data import Bounded
+        >>> from rlshape.envs import expert_demos
+        >>> from rlshape.models import ReferenceProposal, make_critic, make_sac_actor
+        >>> from rlshape.objectives import FusedSACLoss
+        >>> spec = Bounded(-1.0, 1.0, shape=(2,))
+        >>> actor = make_sac_actor(2, spec, [16])
+        >>> loss = FusedSACLoss(actor_network=actor, qvalue_network=make_critic(2, 2, [16]),
+        ...                     action_spec=spec)
+        >>> loss.make_value_estimator(gamma=0.95)
+        >>> loss.set_bootstrap_proposal(ReferenceProposal(actor))  # e.g. after BC
+        >>> batch = expert_demos("reach2d", 2)[:8]
+        >>> loss.action_values(batch, [batch["action"], -batch["action"]]).shape
+        torch.Size([2, 8])
+        >>> sorted(k for k in loss(batch).keys() if k.startswith("loss_"))
+        ['loss_actor', 'loss_alpha', 'loss_qvalue']
+    """
 
     def set_bootstrap_proposal(self, proposal: Callable[[Tensor], Tensor] | None) -> None:
         """Let ``proposal(s') -> a'`` compete with π in the critic target (module
