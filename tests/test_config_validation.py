@@ -203,22 +203,28 @@ def test_flow_transforms_key():
 
 @pytest.mark.filterwarnings("ignore:The version_base parameter is deprecated")
 def test_sac_per_task_defaults_apply_to_their_task_only():
-    """``sac_env/<task>.yaml`` overrides the sac section's defaults on that task only;
-    every key it sets exists in the sac section, and the command line still wins."""
+    """``sac_env/<task>.yaml`` overrides the SAC recipe's defaults (its ``sac`` and
+    ``bc`` sections) on that task only; every key it sets exists in the recipe, and
+    the command line still wins."""
     files = sorted((CONFIG_DIR / "sac_env").glob("*.yaml"))
     assert files and all(p.stem in TASK_NAMES for p in files)
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        base = compose("sac_shaping")  # Reach-2D: the section's own defaults
+        base = compose("sac_shaping")  # Reach-2D: the recipe's own defaults
         for path in files:
             own = OmegaConf.load(path)
-            assert set(own) <= set(base.sac), (path.name, set(own) - set(base.sac))
+            assert own and set(own) <= {"sac", "bc"}, (path.name, set(own))
             cfg = compose("sac_shaping", overrides=[f"env={path.stem}"])
-            assert all(cfg.sac[k] == v for k, v in own.items()), path.name
-            first = next(iter(own))
-            flipped = compose("sac_shaping", overrides=[f"env={path.stem}",
-                                                        f"sac.{first}={base.sac[first]}"])
-            assert flipped.sac[first] == base.sac[first]
-        own_keys = [k for k in base.sac if not OmegaConf.is_interpolation(base.sac, k)]
+            for section, values in own.items():
+                assert set(values) <= set(base[section]), (path.name, section)
+                assert all(cfg[section][k] == v for k, v in values.items()), path.name
+                first = next(iter(values))
+                flipped = compose("sac_shaping", overrides=[
+                    f"env={path.stem}", f"{section}.{first}={base[section][first]}"])
+                assert flipped[section][first] == base[section][first]
         for env in sorted(set(TASK_NAMES) - {p.stem for p in files}):  # e.g. gamma is the env's
             cfg = compose("sac_shaping", overrides=[f"env={env}"])
-            assert {k: cfg.sac[k] for k in own_keys} == {k: base.sac[k] for k in own_keys}, env
+            for section in ("sac", "bc"):
+                keys = [k for k in base[section]
+                        if not OmegaConf.is_interpolation(base[section], k)]
+                assert ({k: cfg[section][k] for k in keys}
+                        == {k: base[section][k] for k in keys}), (env, section)

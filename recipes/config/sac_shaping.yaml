@@ -58,7 +58,7 @@ bc:
   lr: 1e-3
   val_fraction: 0.0      # held-out demo pairs for early stopping (0: run all epochs, as before)
   patience: 50           # epochs without a better held-out loss before stopping
-  nll_beta: 0.0          # 0: eq 4.14's NLL; β > 0: β-NLL, each dimension's NLL weighted by its detached σ^2β (README: on PickAndPlace the β = 0.5 clone solved 4 of 4 seeds, eq 4.14's 0 of 4; SAC's final results were the same)
+  nll_beta: 0.0          # 0: eq 4.14's NLL; β > 0: β-NLL, each dimension's NLL weighted by its detached σ^2β (README: on PickAndPlace the β = 0.5 clone solved 4 of 4 seeds, eq 4.14's 0 of 4; 0.5 is PickAndPlace's per-task default, sac_env/fetch-pick-place.yaml)
 
 sac:
   gamma: ${env.gamma}
@@ -78,7 +78,7 @@ sac:
   nstep: ${env.nstep}
   nstep_buffer_size: 10000
   nstep_clear: false     # true: empty the n-step buffer after every epoch (as td3.nstep_clear, Algorithm 2 l.23)
-  proposal: none         # bc: a frozen copy of the BC actor competes with π in acting and in the critic target, the critic picking the better by Q̃+k·Φ (as td3.proposal; IBRL, not in the thesis); auto: bc for shaped runs with BC-init; none: SAC's own target
+  proposal: none         # PickAndPlace's per-task default is bc (sac_env/). bc: a frozen copy of the BC actor competes with π in acting and in the critic target, the critic picking the better by Q̃+k·Φ (as td3.proposal; IBRL, not in the thesis); auto: bc for shaped runs with BC-init; none: SAC's own target
   proposal_rule: confident # as td3.proposal_rule
   proposal_until: 120000 # env steps after which π acts (and is evaluated) alone; the critic target keeps the proposal; null: never
 

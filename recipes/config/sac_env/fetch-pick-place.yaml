@@ -1,10 +1,22 @@
-# @package sac
-# The SAC recipe's defaults on Fetch PickAndPlace, over those in sac_shaping.yaml.
-# Seed 0, 160k, sub-optimal demos: with raw states SAC was at 0.0-0.4 at every
-# evaluation after step 0 and ended at 0.0; with states standardised by the demos,
-# demo transitions in the critic batches and a pessimistic critic start (the TD3
-# recipe's defaults) it reached 1.0 at 48k, held >= 0.9 from 64k on and ended at
-# 1.0 / -8.3, although its NLL-cloned actor started at 0.0 (benchmarks/results/sac_robot/).
-obs_norm: true
-critic_init: pessimistic
-demo_critic_fraction: 0.25
+# @package _global_
+# The SAC recipe's defaults on Fetch PickAndPlace, over those in sac_shaping.yaml
+# (the command line still wins). Sub-optimal demos, 160k (benchmarks/results/sac_robot/,
+# sac_bc/, sac_proposal/):
+# - obs_norm, critic_init, demo_critic_fraction: the TD3 recipe's defaults. With raw
+#   states SAC was at 0.0-0.4 at every evaluation and ended at 0.0; with these it ended
+#   at 1.0 / -8.3 (seed 0) and 1.0 / -8.1 (seed 1).
+# - bc.nll_beta: the beta-NLL clone closes the gripper at the states where the demos do
+#   and solved 4 of 4 seeds; eq 4.14's clone solved none.
+# - proposal, actor_lr: that clone as a reference proposal, with the TD3 recipe's actor
+#   learning rate beside it. Without them SAC lost the clone within 4k steps (0.0 at
+#   4k on seeds 0 and 1, back at >= 0.9 for good from 80k on seed 0); with them it
+#   stayed at 0.7-1.0 at every evaluation of seeds 0 and 1 and ended seed 0 at
+#   1.0 / -8.8 (-8.7 without). Each alone did not hold the clone (seed 0).
+sac:
+  obs_norm: true
+  critic_init: pessimistic
+  demo_critic_fraction: 0.25
+  proposal: bc
+  actor_lr: 1e-4
+bc:
+  nll_beta: 0.5
