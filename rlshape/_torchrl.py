@@ -231,5 +231,5 @@ def optim_count(trainer: Any) -> int:
 __all__ = ["LossHooks", "MultiStepWindow", "PRIVATE_NAMES", "SACTargetHook",
            "VMAPPED_CRITIC_CALLS", "critic_call", "keys_as_properties_on_bases",
            "mlp_reshapes_output", "optim_count", "own_tensor_dicts", "priority_weight",
-           "reduce_loss", "replace_critic_call", "sac_critic_call", "sac_version", "tanh_squash", "target_pairs",
-           "vmapped_critic_calls"]
+           "reduce_loss", "replace_critic_call", "sac_critic_call", "sac_version",
+           "tanh_squash", "target_pairs", "vmapped_critic_calls"]

@@ -62,8 +62,11 @@ class SACProposal(SACTargetHook):
 
     def set_bootstrap_proposal(self, proposal: Callable[[Tensor], Tensor] | None) -> None:
         """Let ``proposal(s') -> a'`` compete with π in the critic target (module
-        docstring); it is called at its deterministic mode. ``None`` restores SAC's
-        target. Needs SAC v2 (no state-value network) and a TD(0) value estimator."""
+        docstring); it is called at its deterministic mode on the batch's next
+        states under ``proposal.in_key`` (``"observation"`` if it has none, as
+        :class:`~rlshape.models.proposals.ReferenceProposal` has). ``None`` restores
+        SAC's target. Needs SAC v2 (no state-value network) and a TD(0) value
+        estimator."""
         if proposal is not None and sac_version(self) != 2:
             raise ValueError("a bootstrap proposal needs SAC v2 (SACLoss without a "
                              "value_network)")
@@ -80,7 +83,7 @@ class SACProposal(SACTargetHook):
         with torch.no_grad():
             next_td = tensordict.get("next")
             with set_exploration_type(ExplorationType.DETERMINISTIC):
-                action = proposal(next_td.get(proposal.in_key))
+                action = proposal(next_td.get(getattr(proposal, "in_key", "observation")))
             value = self._copy_values(next_td, action, self.target_qvalue_network_params).min(0)[0]
             td = tensordict.clone(False)
             td.set(("next", estimator.tensor_keys.value), value.unsqueeze(-1))
