@@ -9,6 +9,7 @@ from rlshape.objectives.bc import bc_mse_loss, bc_nll_loss, pretrain_bc
 from rlshape.objectives.fused_sac import FusedSACLoss
 from rlshape.objectives.fused_td3 import FusedTD3Loss
 from rlshape.objectives.hybrid import bc_anchored_actor_loss, td3_bc_actor_loss
+from rlshape.objectives.sac_proposal import SACProposal
 from rlshape.models.proposals import ProposalPolicy, ReferenceProposal  # re-export
 from rlshape.objectives.shaping import (
     PotentialShapingLoss,
@@ -25,6 +26,7 @@ __all__ = [
     "ShapedSACLoss",
     "FusedTD3Loss",
     "FusedSACLoss",
+    "SACProposal",
     "evaluate_potential",
     "pretrain_bc",
     "bc_mse_loss",
