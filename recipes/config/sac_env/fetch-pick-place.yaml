@@ -10,8 +10,10 @@
 # - proposal, actor_lr: that clone as a reference proposal, with the TD3 recipe's actor
 #   learning rate beside it. Without them SAC lost the clone within 4k steps (0.0 at
 #   4k on seeds 0 and 1, back at >= 0.9 for good from 80k on seed 0); with them it
-#   stayed at 0.7-1.0 at every evaluation of seeds 0 and 1 and ended seed 0 at
-#   1.0 / -8.8 (-8.7 without). Each alone did not hold the clone (seed 0).
+#   stayed at 0.7-1.0 at every evaluation of seeds 0 and 1 (mean success 0.97 and
+#   0.98, against 0.79 and 0.87 without), ending at 1.0 / -8.8 and 1.0 / -10.6
+#   (-8.7 and -8.2 without: the return improves more slowly beside the reference).
+#   Each alone did not hold the clone (seed 0).
 sac:
   obs_norm: true
   critic_init: pessimistic

@@ -1,0 +1,7 @@
+- env=fetch-pick-place
+- bc.nll_beta=0.5
+- experimental.critic_warmup=1000
+- demos.quality=suboptimal
+- seed=0
+- progress=false
+- env.total_frames=40000

@@ -1,0 +1,7 @@
+- env=fetch-pick-place
+- seed=0
+- bc.nll_beta=0.5
+- sac.proposal=bc
+- demos.quality=suboptimal
+- progress=false
+- checkpoint.every=40000

@@ -1,0 +1,8 @@
+- env=fetch-pick-place
+- seed=1
+- bc.nll_beta=0.5
+- sac.proposal=bc
+- sac.actor_lr=1e-4
+- demos.quality=suboptimal
+- progress=false
+- checkpoint.every=40000

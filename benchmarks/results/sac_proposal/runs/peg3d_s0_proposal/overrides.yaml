@@ -1,0 +1,6 @@
+- env=peg3d
+- seed=0
+- sac.proposal=bc
+- demos.quality=suboptimal
+- progress=false
+- checkpoint.every=40000
