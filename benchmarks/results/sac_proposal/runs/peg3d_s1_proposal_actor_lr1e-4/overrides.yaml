@@ -1,0 +1,7 @@
+- env=peg3d
+- seed=1
+- sac.proposal=bc
+- sac.actor_lr=1e-4
+- demos.quality=suboptimal
+- progress=false
+- checkpoint.every=40000
