@@ -271,9 +271,8 @@ class PotentialShapingLoss(LossHooks, LossModule):
         return super().actor_loss(_drop(tensordict, self.cache_key))
 
 
-# TorchRL's loss metaclass gives every subclass a ``forward``; ours would hide the
-# base loss's (``@dispatch``-decorated) ``forward`` behind ``LossModule.forward``.
-# With it deleted, ShapedTD3Loss.forward is TD3Loss.forward, keyword calls included.
+# TorchRL's loss metaclass gives every subclass a ``forward``, which would hide the base
+# loss's ``@dispatch``-decorated one; deleted, ShapedTD3Loss.forward is TD3Loss.forward.
 del PotentialShapingLoss.forward
 
 
@@ -386,9 +385,8 @@ class ShapedTD3Loss(PotentialShapingLoss, FusedTD3, TD3Loss):
 
 
 class ShapedSACLoss(SACProposal, PotentialShapingLoss, SACLoss):
-    """SAC + shaping (eq 4.8–4.11); build it through :class:`PotentialShapingLoss`.
-    A bootstrap proposal (:class:`~rlshape.objectives.sac_proposal.SACProposal`)
-    is scored by ``Q̃_i + k_t·Φ``."""
+    """SAC + shaping (eq 4.8–4.11), with :class:`~rlshape.objectives.SACProposal`;
+    build it through :class:`PotentialShapingLoss`."""
 
     def __init__(self, base_loss_cls: type[LossModule] = SACLoss, **kwargs: Any) -> None:
         PotentialShapingLoss.__init__(self, base_loss_cls, **kwargs)
