@@ -116,6 +116,39 @@ def test_sac_action_values_are_the_critics_q_total(potential):
     torch.testing.assert_close(loss.action_values(data, [a, b]), values.min(1)[0])
 
 
+@pytest.mark.parametrize("potential", [False, True])
+def test_sac_cached_reference_gives_the_same_target(potential):
+    """π_ref(s') and the unscaled Φ(s', π_ref(s')) stored with a transition
+    (bootstrap_cache) give the target computed without them, and are what is read."""
+    from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
+
+    loss, _ = sac_loss(potential)
+    proposal = FixedProposal()
+    loss.set_bootstrap_proposal(proposal)
+    data = make_data((12,))
+    cache = loss.bootstrap_cache(data)
+    nxt = data["next"]
+    torch.testing.assert_close(cache[NEXT_PROPOSAL_ACTION_KEY], proposal(nxt["observation"]))
+    if potential:
+        torch.testing.assert_close(cache[NEXT_PROPOSAL_POTENTIAL_KEY].squeeze(-1),
+                                   phi(nxt["observation"], cache[NEXT_PROPOSAL_ACTION_KEY]))
+    else:
+        assert NEXT_PROPOSAL_POTENTIAL_KEY not in cache
+    computed = sac_target(loss, data)
+    cached = data.clone().update(cache)
+    torch.testing.assert_close(sac_target(loss, cached), computed)
+    torch.manual_seed(5)
+    computed_loss, _ = loss.qvalue_v2_loss(data)
+    torch.manual_seed(5)
+    torch.testing.assert_close(loss.qvalue_v2_loss(cached)[0], computed_loss)
+    for key in cache:  # the batch's entries are what is read
+        wrong = data.clone().update(cache).set(key, cache[key] + 3.0)
+        assert not torch.allclose(sac_target(loss, wrong), computed)
+    loss.set_bootstrap_proposal(None)
+    with pytest.raises(ValueError, match="bootstrap proposal"):
+        loss.bootstrap_cache(data)
+
+
 def test_sac_proposal_refuses_what_it_cannot_do():
     loss, _ = sac_loss(potential=True)
     loss.make_value_estimator(ValueEstimators.TDLambda, gamma=GAMMA, lmbda=0.9)
@@ -143,6 +176,10 @@ def test_sac_recipe_wires_the_reference(tmp_path):
     rows = metrics(tmp_path)
     assert [r["proposal/reference_share"] for r in rows]  # logged at every evaluation
     assert not run.policy.reference_acts  # handed over at 400 env steps
+    from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
+
+    stored = set(run.replay.buffer[:1].keys(True, True))  # π_ref(s'), Φ there: per row
+    assert {NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY} <= stored
     for bad, message in (("sac.proposal=maybe", "sac.proposal='maybe' must be one of"),
                          ("bc.epochs=0", "sac.proposal=bc needs bc.epochs > 0")):
         cfg = compose("sac.proposal=bc", bad, name="sac_shaping")

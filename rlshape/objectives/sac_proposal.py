@@ -19,6 +19,12 @@ loss (eq 4.11) and α's are unchanged.
 :meth:`SACProposal.action_values` scores candidate actions with the online critics,
 for :class:`~rlshape.models.proposals.ProposalPolicy`, which lets the critics choose
 between π and π_ref when acting.
+
+π_ref and Φ are frozen, so π_ref(s') and Φ(s', π_ref(s')) are fixed per stored
+transition: :meth:`SACProposal.bootstrap_cache` computes them once, for
+:meth:`rlshape.data.ShapingReplay.set_bootstrap_cache` to store at insertion (as TD3
+does), and the target reads them from the batch instead of evaluating the reference
+and Φ at every update.
 """
 from __future__ import annotations
 
@@ -26,11 +32,13 @@ from collections.abc import Callable
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.value import TD0Estimator
 
 from rlshape._torchrl import SACTargetHook, sac_critic_call, sac_version
+from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
 
 __all__ = ["SACProposal"]
 
@@ -81,14 +89,37 @@ class SACProposal(SACTargetHook):
             raise ValueError(f"a bootstrap proposal needs the TD(0) value estimator; this "
                              f"loss has {type(estimator).__name__}")
         with torch.no_grad():
-            next_td = tensordict.get("next")
-            with set_exploration_type(ExplorationType.DETERMINISTIC):
-                action = proposal(next_td.get(getattr(proposal, "in_key", "observation")))
-            value = self._copy_values(next_td, action, self.target_qvalue_network_params).min(0)[0]
+            stored = tensordict.get(NEXT_PROPOSAL_ACTION_KEY, None) is not None
+            ref = tensordict if stored else self.bootstrap_cache(tensordict)
+            value = self._copy_values(
+                tensordict.get("next"), ref.get(NEXT_PROPOSAL_ACTION_KEY),
+                self.target_qvalue_network_params, ref.get(NEXT_PROPOSAL_POTENTIAL_KEY, None),
+            ).min(0)[0]
             td = tensordict.clone(False)
             td.set(("next", estimator.tensor_keys.value), value.unsqueeze(-1))
             reference = estimator.value_estimate(td).squeeze(-1)
         return torch.maximum(target, reference)
+
+    @torch.no_grad()
+    def bootstrap_cache(self, tensordict: TensorDictBase) -> dict[NestedKey, Tensor]:
+        """The reference's action at each transition's next state, at its mode, under
+        :data:`~rlshape.objectives.fused_td3.NEXT_PROPOSAL_ACTION_KEY` and, with a
+        potential, the unscaled Φ(s', that action) under
+        :data:`~rlshape.objectives.fused_td3.NEXT_PROPOSAL_POTENTIAL_KEY` (module
+        docstring): what :meth:`adjust_target` reads from a batch that carries them.
+        Valid for 1-step rows only (s' is the row's next state)."""
+        proposal = self.__dict__.get("bootstrap_proposal")
+        if proposal is None:
+            raise ValueError("bootstrap_cache needs a bootstrap proposal (set_bootstrap_proposal)")
+        next_td = tensordict.get("next")
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = proposal(next_td.get(getattr(proposal, "in_key", "observation")))
+        out = {NEXT_PROPOSAL_ACTION_KEY: action}
+        qvalue = self.qvalue_network
+        if hasattr(qvalue, "evaluate_potential"):  # shaped: Q_tot = Q̃ + k_t·Φ
+            out[NEXT_PROPOSAL_POTENTIAL_KEY] = qvalue.evaluate_potential(
+                self._pairs(next_td, action))
+        return out
 
     @torch.no_grad()
     def action_values(self, tensordict: TensorDictBase, actions: list[Tensor], *,
@@ -101,9 +132,17 @@ class SACProposal(SACTargetHook):
         values = torch.stack([self._copy_values(tensordict, a, params) for a in actions])
         return values if copies else values.min(1)[0]
 
-    def _copy_values(self, tensordict: TensorDictBase, action: Tensor, params) -> Tensor:
-        """Every critic copy's ``Q_tot`` at ``(s, action)``: ``[C, *B]``."""
-        keys = [k for k in self.qvalue_network.in_keys if k != getattr(self, "cache_key", None)]
-        td = tensordict.select(*keys, strict=False).set(self.tensor_keys.action, action)
-        out = sac_critic_call(self)(td, params)  # fused, and Φ added where shaped
+    def _copy_values(self, tensordict: TensorDictBase, action: Tensor, params,
+                     phi: Tensor | None = None) -> Tensor:
+        """Every critic copy's ``Q_tot`` at ``(s, action)``: ``[C, *B]``; ``phi``: the
+        unscaled Φ there, if known (else the critic call evaluates it)."""
+        pairs = self._pairs(tensordict, action)
+        if phi is not None:
+            pairs.set(self.cache_key, phi)
+        out = sac_critic_call(self)(pairs, params)  # fused, and k_t·Φ added where shaped
         return out.get(self.tensor_keys.state_action_value).squeeze(-1)
+
+    def _pairs(self, tensordict: TensorDictBase, action: Tensor) -> TensorDictBase:
+        """The critic's inputs from ``tensordict`` with ``action`` as the action."""
+        keys = [k for k in self.qvalue_network.in_keys if k != getattr(self, "cache_key", None)]
+        return tensordict.select(*keys, strict=False).set(self.tensor_keys.action, action)

@@ -18,7 +18,7 @@ class ReferenceProposalHook(TrainerHookBase):
     frozen :class:`~rlshape.models.proposals.ReferenceProposal`, once; its
     weights are checkpointed with this hook, so a resumed run keeps its reference.
 
-    With ``replay`` and ``loss`` (a TD3 loss with this bootstrap proposal), the
+    With ``replay`` and ``loss`` (a TD3 or SAC loss with this bootstrap proposal), the
     replay then stores the proposal's action and Φ at each transition's next state
     (``replay.set_bootstrap_cache(loss.bootstrap_cache)``), so the updates do not
     evaluate them again.

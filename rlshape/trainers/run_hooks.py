@@ -72,7 +72,7 @@ def register_hooks(trainer: Any, cfg: Any, *, task: Any, nets: Networks, parts: 
                             target_updater)
         bc.register(trainer)
     if reference is not None:  # after BC: the reference is the BC actor, then frozen
-        cached = loss if hasattr(loss, "bootstrap_cache") else None  # TD3 stores π_ref(s')
+        cached = loss if hasattr(loss, "bootstrap_cache") else None  # π_ref(s') stored per row
         ReferenceProposalHook(reference, actor, replay=replay, loss=cached).register(trainer)
         until = setting(cfg, f"{algo}.proposal_until")
         if until is not None:  # then π acts alone (acting is the ProposalPolicy)
