@@ -163,23 +163,34 @@ def test_sac_critic_target_hook_is_where_torchrl_computes_it():
     assert any(name == "_compute_target_v2" for _, name, _ in _torchrl.PRIVATE_NAMES)
 
 
-def test_sac_recipe_wires_the_reference(tmp_path):
+def test_sac_recipe_wires_the_reference_and_resumes_it(tmp_path):
     from test_trainers import build, compose, metrics
 
     from rlshape.config import validate_config
+    from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
 
     assert compose(name="sac_shaping").sac.proposal == "none"
-    run = build(tmp_path, "sac.proposal=bc", "sac.proposal_until=400", name="sac_shaping")
+    opts = ("sac.proposal=bc", "sac.proposal_until=400", "checkpoint.every=400")
+    run = build(tmp_path, *opts, name="sac_shaping")
     assert isinstance(run.policy, ProposalPolicy)
     assert run.loss.__dict__["bootstrap_proposal"] is run.policy.proposal
     run.train()
     rows = metrics(tmp_path)
     assert [r["proposal/reference_share"] for r in rows]  # logged at every evaluation
     assert not run.policy.reference_acts  # handed over at 400 env steps
-    from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
-
-    stored = set(run.replay.buffer[:1].keys(True, True))  # π_ref(s'), Φ there: per row
-    assert {NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY} <= stored
+    reference = {k: v.clone() for k, v in run.policy.proposal.state_dict().items()}
+    assert any(not torch.equal(reference[f"reference.{k}"], v) for k, v in
+               run.actor.state_dict().items() if f"reference.{k}" in reference)  # π moved on
+    (tmp_path / "summary.json").unlink()
+    resumed = build(tmp_path, *opts, "resume=true", name="sac_shaping")
+    assert resumed.resumed_from.name == "step_000000400"
+    for k, v in resumed.policy.proposal.state_dict().items():
+        torch.testing.assert_close(v, reference[k])  # restored, not re-copied from π
+    resumed.train()
+    assert not resumed.policy.reference_acts  # the hand-over re-derived from the frames
+    for r in (run, resumed):  # π_ref(s') and Φ there are stored per row, not recomputed
+        stored = set(r.replay.buffer[:1].keys(True, True))
+        assert {NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY} <= stored
     for bad, message in (("sac.proposal=maybe", "sac.proposal='maybe' must be one of"),
                          ("bc.epochs=0", "sac.proposal=bc needs bc.epochs > 0")):
         cfg = compose("sac.proposal=bc", bad, name="sac_shaping")
