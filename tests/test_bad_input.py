@@ -153,8 +153,11 @@ def test_is_fitted_only_after_fit_or_a_complete_state_dict_of_the_same_kind():
 
 # ---------------------------------------------------------------- the demos CLI
 def _cli(*args: str) -> subprocess.CompletedProcess:
+    # each call imports torch, TorchRL and the robot envs afresh: 18 s beside two busy
+    # processes on 2 cores, 101 s at nice 10, past the old 120 s limit with more load;
+    # the limit is only there to catch a hang
     return subprocess.run([sys.executable, "-m", "rlshape.demos", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=900)
 
 
 def test_cli_overwrite_only_replaces_a_demo_dataset(tmp_path):
