@@ -39,14 +39,20 @@ def shaped_from_bc(cfg: Any, algo: str = "td3") -> bool:
             and setting(cfg, "method.bc_lambda") is None and not cfg.bc.get("only", False))
 
 
+def algorithm(cfg: Any) -> tuple[str, Any]:
+    """``("td3" | "sac", that config section)``."""
+    algo = "td3" if "td3" in cfg else "sac"
+    return algo, cfg.get(algo)
+
+
 def use_proposal(cfg: Any) -> bool:
     """Whether a recipe config uses the BC actor as an action proposal:
     ``td3.proposal=bc`` (``sac.proposal=bc`` in the SAC recipe), or ``auto`` on a
     shaped, BC-initialised run."""
-    algo = "td3" if "td3" in cfg else "sac"
-    if algo not in cfg:
+    algo, section = algorithm(cfg)
+    if section is None:
         return False
-    choice = cfg[algo].get("proposal", "none")
+    choice = section.get("proposal", "none")
     return shaped_from_bc(cfg, algo) if choice == "auto" else choice == "bc"
 
 
@@ -86,5 +92,5 @@ def target_update_mode(cfg: Any, section: Any) -> str:
     return str(value)
 
 
-__all__ = ["REFERENCE_ACTOR_LR", "THESIS_ACTOR_LR", "actor_learning_rate", "critic_start",
-           "shaped_from_bc", "target_update_mode", "use_proposal", "use_return_bound"]
+__all__ = ["REFERENCE_ACTOR_LR", "THESIS_ACTOR_LR", "actor_learning_rate", "algorithm",
+           "critic_start", "shaped_from_bc", "target_update_mode", "use_proposal", "use_return_bound"]

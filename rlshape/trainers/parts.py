@@ -30,18 +30,12 @@ from rlshape.objectives import (FusedSACLoss, FusedTD3Loss, PotentialShapingLoss
 from rlshape.models.proposals import ProposalPolicy, ReferenceProposal
 from rlshape.optim import SoftUpdate, make_adam
 from rlshape.schedules import LinearDecaySchedule
-from rlshape.trainers.options import (actor_learning_rate, critic_start, target_update_mode,
-                                      use_proposal, use_return_bound)
+from rlshape.trainers.options import (actor_learning_rate, algorithm, critic_start,
+                                      target_update_mode, use_proposal, use_return_bound)
 from rlshape.trainers.steppers import ShapingSACStepper, ShapingTD3Stepper
 
 __all__ = ["algorithm", "is_hybrid", "Networks", "LossParts", "ReplayParts", "make_networks",
            "make_loss", "make_replay_and_policy", "make_stepper"]
-
-
-def algorithm(cfg: Any) -> tuple[str, Any]:
-    """``("td3" | "sac", that config section)``."""
-    algo = "td3" if "td3" in cfg else "sac"
-    return algo, cfg[algo]
 
 
 def is_hybrid(cfg: Any) -> bool:
