@@ -174,21 +174,33 @@ def test_cli_overwrite_only_replaces_a_demo_dataset(tmp_path):
     assert (tmp_path / "mywork" / "thesis.tex").exists()
 
 
-def test_cli_names_bad_env_kwargs_and_an_edited_metadata_file(tmp_path):
+def _cli_in_process(capsys, *args: str) -> subprocess.CompletedProcess:
+    """The CLI's ``main`` in this process (no fresh import per call), as ``_cli`` returns it."""
+    from rlshape.demos import main
+
+    try:
+        code = main(list(args))
+    except SystemExit as exit_:  # argparse's usage errors
+        code = exit_.code
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess(args, code, out.out, out.err)
+
+
+def test_cli_names_bad_env_kwargs_and_an_edited_metadata_file(tmp_path, capsys):
     base = ["make", "--env", "reach2d", "--episodes", "2", "--out", str(tmp_path),
             "--no-progress"]
-    out = _cli(*base, "--env-kwargs", "{bad")
+    out = _cli_in_process(capsys, *base, "--env-kwargs", "{bad")
     assert out.returncode == 2 and "--env-kwargs is not valid JSON" in out.stderr
-    out = _cli(*base, "--env-kwargs", '{"colour": 1}')
+    out = _cli_in_process(capsys, *base, "--env-kwargs", '{"colour": 1}')
     assert out.returncode == 2 and "refused by reach2d" in out.stderr and "colour" in out.stderr
-    out = _cli(*base, "--name", "d")
+    out = _cli_in_process(capsys, *base, "--name", "d")
     assert out.returncode == 0, out.stderr
     meta_file = tmp_path / "d" / "rlshape_demos.json"
     meta = json.loads(meta_file.read_text())
-    assert json.loads(_cli("info", str(tmp_path / "d")).stdout)["episodes"] == 2
+    assert json.loads(_cli_in_process(capsys, "info", str(tmp_path / "d")).stdout)["episodes"] == 2
     meta.update(env="peg2d", episodes=50)
     meta_file.write_text(json.dumps(meta))
-    out = _cli("info", str(tmp_path / "d"))
+    out = _cli("info", str(tmp_path / "d"))  # and once through `python -m rlshape.demos`
     assert out.returncode == 1 and "was edited after saving" in out.stderr
 
 
