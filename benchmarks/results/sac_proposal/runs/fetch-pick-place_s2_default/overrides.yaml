@@ -1,0 +1,5 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- seed=2
+- progress=false
+- checkpoint.every=40000
