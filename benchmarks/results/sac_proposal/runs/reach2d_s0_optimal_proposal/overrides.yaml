@@ -1,0 +1,4 @@
+- seed=0
+- progress=false
+- sac.proposal=bc
+- sac.actor_lr=1e-4
