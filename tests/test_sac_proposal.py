@@ -120,7 +120,7 @@ def test_sac_action_values_are_the_critics_q_total(potential):
 def test_sac_cached_reference_gives_the_same_target(potential):
     """π_ref(s') and the unscaled Φ(s', π_ref(s')) stored with a transition
     (bootstrap_cache) give the target computed without them, and are what is read."""
-    from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
+    from rlshape.models.proposals import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
 
     loss, _ = sac_loss(potential)
     proposal = FixedProposal()
@@ -167,7 +167,7 @@ def test_sac_recipe_wires_the_reference_and_resumes_it(tmp_path):
     from test_trainers import build, compose, metrics
 
     from rlshape.config import validate_config
-    from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
+    from rlshape.models.proposals import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
 
     assert compose(name="sac_shaping").sac.proposal == "none"
     opts = ("sac.proposal=bc", "sac.proposal_until=400", "checkpoint.every=400")

@@ -53,13 +53,19 @@ from torch import Tensor
 
 from rlshape.models.plans import PlainParams
 
-__all__ = ["PROPOSALS", "SELECTION_RULES", "ReferenceProposal", "ProposalPolicy"]
+__all__ = ["PROPOSALS", "SELECTION_RULES", "NEXT_PROPOSAL_ACTION_KEY",
+           "NEXT_PROPOSAL_POTENTIAL_KEY", "ReferenceProposal", "ProposalPolicy"]
 
 #: the TD3 recipe's ``td3.proposal`` values: ``bc`` (the BC actor proposes),
 #: ``none`` (the thesis's TD3), ``auto`` (``bc`` for shaped, BC-initialised runs)
 PROPOSALS = ("auto", "bc", "none")
 #: how :class:`ProposalPolicy` chooses between π and π_ref
 SELECTION_RULES = ("confident", "greedy", "turns")
+#: a stored transition's bootstrap proposal at s', ``[*B, act_dim]``: what the TD3 and
+#: SAC losses' ``bootstrap_cache`` return and their critic targets read from a batch
+NEXT_PROPOSAL_ACTION_KEY = ("next", "proposal_action")
+#: the unscaled Φ(s', proposal action), ``[*B, 1]`` (``bootstrap_cache``, as above)
+NEXT_PROPOSAL_POTENTIAL_KEY = ("next", "proposal_potential")
 
 
 class ReferenceProposal(torch.nn.Module):

@@ -42,14 +42,10 @@ from torchrl.objectives.utils import distance_loss
 from rlshape._torchrl import keys_as_properties_on_bases, priority_weight, reduce_loss
 from rlshape.models.plans import (ActorPlan, CopiesOf, MLPPlan, PlainParams, module_names,
                                   probe_critic, tensordict_of)
+from rlshape.models.proposals import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
 
 __all__ = ["FusedTD3", "FusedTD3Loss", "MLPPlan", "ActorPlan", "NEXT_PROPOSAL_ACTION_KEY",
            "NEXT_PROPOSAL_POTENTIAL_KEY"]
-
-#: a stored transition's bootstrap proposal at s', ``[*B, act_dim]`` (:meth:`FusedTD3.bootstrap_cache`)
-NEXT_PROPOSAL_ACTION_KEY = ("next", "proposal_action")
-#: the unscaled Φ(s', proposal action), ``[*B, 1]`` (:meth:`FusedTD3.bootstrap_cache`)
-NEXT_PROPOSAL_POTENTIAL_KEY = ("next", "proposal_potential")
 
 class FusedTD3:
     """Mixin over :class:`~torchrl.objectives.TD3Loss`: ``value_loss`` and

@@ -38,7 +38,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.value import TD0Estimator
 
 from rlshape._torchrl import SACTargetHook, sac_critic_call, sac_version
-from rlshape.objectives.fused_td3 import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
+from rlshape.models.proposals import NEXT_PROPOSAL_ACTION_KEY, NEXT_PROPOSAL_POTENTIAL_KEY
 
 __all__ = ["SACProposal"]
 
@@ -103,9 +103,9 @@ class SACProposal(SACTargetHook):
     @torch.no_grad()
     def bootstrap_cache(self, tensordict: TensorDictBase) -> dict[NestedKey, Tensor]:
         """The reference's action at each transition's next state, at its mode, under
-        :data:`~rlshape.objectives.fused_td3.NEXT_PROPOSAL_ACTION_KEY` and, with a
+        :data:`~rlshape.models.proposals.NEXT_PROPOSAL_ACTION_KEY` and, with a
         potential, the unscaled Φ(s', that action) under
-        :data:`~rlshape.objectives.fused_td3.NEXT_PROPOSAL_POTENTIAL_KEY` (module
+        :data:`~rlshape.models.proposals.NEXT_PROPOSAL_POTENTIAL_KEY` (module
         docstring): what :meth:`adjust_target` reads from a batch that carries them.
         Valid for 1-step rows only (s' is the row's next state)."""
         proposal = self.__dict__.get("bootstrap_proposal")
