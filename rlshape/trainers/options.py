@@ -42,16 +42,16 @@ def shaped_from_bc(cfg: Any, algo: str = "td3") -> bool:
 def algorithm(cfg: Any) -> tuple[str, Any]:
     """``("td3" | "sac", that config section)``."""
     algo = "td3" if "td3" in cfg else "sac"
-    return algo, cfg.get(algo)
+    return algo, cfg[algo]
 
 
 def use_proposal(cfg: Any) -> bool:
     """Whether a recipe config uses the BC actor as an action proposal:
     ``td3.proposal=bc`` (``sac.proposal=bc`` in the SAC recipe), or ``auto`` on a
     shaped, BC-initialised run."""
-    algo, section = algorithm(cfg)
-    if section is None:
+    if "td3" not in cfg and "sac" not in cfg:
         return False
+    algo, section = algorithm(cfg)
     choice = section.get("proposal", "none")
     return shaped_from_bc(cfg, algo) if choice == "auto" else choice == "bc"
 
