@@ -29,8 +29,7 @@ from rlshape.data import add_potential  # noqa: E402
 from rlshape.models import ReferenceProposal  # noqa: E402
 
 
-def build(obs_dim: int, act_dim: int, mode: str) -> RlshapeSAC:
-    pots = Potentials(obs_dim, act_dim)
+def build(pots: Potentials, obs_dim: int, act_dim: int, mode: str) -> RlshapeSAC:
     batch = add_potential(pots["nf2"], fake_batch(256, obs_dim, act_dim))
     variant = RlshapeSAC(obs_dim, act_dim, batch, potential=pots["nf2"],
                          demo_states=pots.demo_states)
@@ -56,7 +55,8 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     modes = ("none", "computed", "cached")
-    variants = {m: build(25, 4, m) for m in modes}
+    pots = Potentials(25, 4)  # one fitted potential, shared by the three variants
+    variants = {m: build(pots, 25, 4, m) for m in modes}
     for v in variants.values():
         per_update_ms(v, 5)  # warm-up
     times: dict[str, list[float]] = {m: [] for m in modes}
