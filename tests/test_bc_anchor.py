@@ -1,9 +1,12 @@
-"""The decaying BC anchor (``experimental.bc_anchor``): ``J_actor + w_t·J_BC``.
+"""The decaying BC anchor (``td3.bc_anchor``): ``J_actor + w_t·J_BC``.
 
 Checked against the formula on a hand-built batch (value and gradient), the weight
-schedule read at the loss's step, the recipe wiring, and the config checks.
+schedule read at the loss's step, the recipe wiring, what ``auto`` resolves to per
+task, resuming across the key's introduction, and the config checks.
 """
 from __future__ import annotations
+
+import json
 
 import pytest
 import torch
@@ -47,7 +50,7 @@ def test_anchor_is_the_actor_loss_plus_w_times_the_mean_squared_action_error():
 def test_weight_falls_linearly_to_zero_at_the_window_end_and_the_recipe_uses_it(tmp_path):
     from test_trainers import build
 
-    run = build(tmp_path, "experimental.bc_anchor=10.0", "experimental.bc_anchor_until=400")
+    run = build(tmp_path, "td3.bc_anchor=10.0", "td3.bc_anchor_until=400")
     schedule = bc_anchor_schedule(run.cfg)
     assert [schedule(t) for t in (0, 200, 400, 600)] == [10.0, 5.0, 0.0, 0.0]
     stepper = run.trainer.optimization_stepper
@@ -59,17 +62,69 @@ def test_weight_falls_linearly_to_zero_at_the_window_end_and_the_recipe_uses_it(
     run.loss.set_step(400)
     assert set(stepper.actor_objective(states)[1]) == {"loss_actor_rl"}
     run.train()  # runs to the end with the anchor on, then off
-    # without the key the stepper keeps the loss's own actor objective
+    # off (Reach-2D's auto) the stepper keeps the loss's own actor objective
     plain = build(tmp_path / "plain")
     assert plain.trainer.optimization_stepper.actor_objective == plain.loss.actor_loss
 
 
+@pytest.mark.parametrize("overrides, weight, end", [
+    (["env=fetch-pick-place"], 100.0, 20000),  # the task's default
+    (["env=fetch-pick-place", "td3.bc_anchor=null"], 0.0, None),
+    (["env=fetch-pick-place", "td3.proposal=none"], 0.0, None),  # auto needs the reference
+    (["env=fetch-pick-place", "method=td3_bc_init"], 0.0, None),  # and a potential
+    (["env=fetch-pick-place", "method=td3_bc_1e-4"], 0.0, None),  # and no TD3+BC(λ)
+    (["env=fetch-pick-place", "td3.demo_batch_size=0"], 0.0, None),  # and demo states
+    (["env=fetch-pick-place", "td3.bc_anchor_until=null"], 100.0, 120000),  # proposal_until
+    (["env=fetch-pick-place", "td3.bc_anchor=7", "td3.bc_anchor_until=900"], 7.0, 900),
+    (["env=peg3d"], 0.0, None), ([], 0.0, None),  # no task default: off
+    (["experimental.bc_anchor=5", "experimental.bc_anchor_until=300"], 5.0, 300),  # old names
+])
+def test_auto_is_the_tasks_anchor_on_shaped_runs_with_the_reference(overrides, weight, end):
+    from test_trainers import compose
+
+    from rlshape.trainers.options import bc_anchor_end, bc_anchor_weight
+
+    cfg = compose(*overrides)
+    validate_config(cfg, 2000)
+    assert bc_anchor_weight(cfg) == weight
+    if end is not None:
+        assert bc_anchor_end(cfg) == end
+        schedule = bc_anchor_schedule(cfg)
+        assert (schedule(0), schedule(end // 2), schedule(end)) == (weight, weight / 2, 0.0)
+
+
+def test_a_checkpoint_from_before_the_key_resumes_where_auto_leaves_the_anchor_off(tmp_path):
+    """A recorded config without ``td3.bc_anchor`` ran without it: it resumes under
+    today's ``auto`` on Reach-2D (off there) and is refused on PickAndPlace (on)."""
+    from omegaconf import OmegaConf
+
+    from test_trainers import compose
+
+    from rlshape.trainers.run_folder import RUN_CONFIG, RunFolderError, check_resume_config
+
+    for env, refused in (("reach2d", False), ("fetch-pick-place", True)):
+        current = OmegaConf.to_container(compose(f"env={env}"), resolve=True)
+        old = json.loads(json.dumps(current))
+        del old["td3"]["bc_anchor"], old["td3"]["bc_anchor_until"]
+        old["env"].pop("bc_anchor", None), old["env"].pop("bc_anchor_until", None)
+        (tmp_path / RUN_CONFIG).write_text(json.dumps(old))
+        if refused:
+            with pytest.raises(RunFolderError, match="td3.bc_anchor: 0.0 in the checkpoint, 100.0"):
+                check_resume_config(tmp_path, current)
+        else:
+            check_resume_config(tmp_path, current)
+        (tmp_path / RUN_CONFIG).write_text(json.dumps(current))
+        check_resume_config(tmp_path, current)  # a run with today's config resumes
+
+
 @pytest.mark.parametrize("override, message", [
-    (["experimental.bc_anchor=-1"], "experimental.bc_anchor"),
+    (["td3.bc_anchor=-1"], "td3.bc_anchor=-1 must be null, auto or a number >= 0"),
+    (["td3.bc_anchor=5", "potential.kind=none"], "needs TD3 with a potential"),
+    (["td3.bc_anchor=5", "method.bc_lambda=0.1"], "no method.bc_lambda"),
+    (["td3.bc_anchor=5", "td3.bc_anchor_until=0"], "bc_anchor_until"),
+    (["td3.bc_anchor=5", "td3.demo_batch_size=0"], "demo_batch_size must be > 0"),
     (["experimental.bc_anchor=5", "potential.kind=none"], "needs TD3 with a potential"),
-    (["experimental.bc_anchor=5", "method.bc_lambda=0.1"], "no method.bc_lambda"),
-    (["experimental.bc_anchor=5", "experimental.bc_anchor_until=0"], "bc_anchor_until"),
-    (["experimental.bc_anchor=5", "td3.demo_batch_size=0"], "demo_batch_size must be > 0"),
+    (["env=fetch-pick-place", "env.bc_anchor=-3"], "env.bc_anchor=-3"),
 ])
 def test_config_refuses_an_anchor_it_cannot_apply(override, message):
     from test_trainers import TINY, compose

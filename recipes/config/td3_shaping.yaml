@@ -61,8 +61,6 @@ experimental:            # measured options that are off by default and not in t
   critic_warmup: 0       # critic-only updates before the actor starts learning
   critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD)
   return_bound: none     # demos: the critic target is raised to the demo transition's discounted return, a lower bound on Q* (He et al. 2017), needs td3.demo_critic_fraction > 0; none: TD3's target; auto: demos for shaped methods with BC-init
-  bc_anchor: null        # TD3 + potential: weight w₀ of a BC term w_t·‖π(s_d) − a_d‖² added to the actor objective, w_t falling linearly to 0 at bc_anchor_until (benchmarks/results/mw_hammer_early); null = off (the thesis)
-  bc_anchor_until: null  # env step where w_t reaches 0; null = td3.proposal_until, else env.total_frames
 
 bc:
   epochs: 2000           # BC pre-training of the actor (§4.4.3, Appendix A: 2000); 0 disables it
@@ -88,6 +86,8 @@ td3:
   proposal: auto         # bc: a frozen copy of the BC actor proposes an action beside π's, in acting and in the bootstrap target, and the critic picks the better by Q̃+k·Φ (IBRL, Hu et al. 2023; not in the thesis); none: the thesis's TD3 (with the auto keys above: Appendix A); auto: bc for shaped methods with BC-init
   proposal_rule: confident # confident: π acts where min_i Q_tot,i(s,π(s)) > max_i Q_tot,i(s,π_ref(s)) (the twin critics agree it is better); greedy: IBRL's larger min_i Q_tot,i; turns: no per-state choice, whole collector batches (episodes, in the presets) are acted by π_ref and by π in turn and π alone is evaluated (benchmarks/results/mw_hammer_early)
   proposal_until: 120000 # env steps after which the reference stops competing and π acts (and is evaluated) alone; the bootstrap target keeps the proposal; null: never (not in the thesis). 120000 = 3/4 of the robot tasks' 160k (benchmarks/results/robot_handover); runs of 120k steps or fewer never hand over
+  bc_anchor: auto        # w₀ of a BC term w_t·‖π(s_d) − a_d‖² added to the shaped actor objective (eq 4.7), w_t falling linearly to 0 at bc_anchor_until (not in the thesis); auto: the task's env.bc_anchor (PickAndPlace: 100) on shaped, BC-initialised runs with the reference, else off; null = off
+  bc_anchor_until: auto  # env step where w_t reaches 0; auto: the task's env.bc_anchor_until (PickAndPlace: 20000); null = td3.proposal_until, else env.total_frames
   policy_noise: 0.2
   noise_clip: 0.5
   exploration_noise: 0.2 # Gaussian noise std, fraction of max action

@@ -125,8 +125,11 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "experimental.floor_margin": optional(at_least_zero()),
     "experimental.distill": flag(), "experimental.critic_warmup": count(0),
     "experimental.critic_layer_norm": flag(),
-    "experimental.bc_anchor": optional(at_least_zero()),
-    "experimental.bc_anchor_until": optional(count(1)),
+    "td3.bc_anchor": (lambda v: v is None or v == "auto" or (_number(v) and v >= 0),
+                      "null, auto or a number >= 0"),
+    "td3.bc_anchor_until": (lambda v: v is None or v == "auto" or (_integer(v) and v >= 1),
+                            "null, auto or an integer >= 1"),
+    "env.bc_anchor": optional(at_least_zero()), "env.bc_anchor_until": optional(count(1)),
     "bc.epochs": count(0), "bc.batch_size": count(1), "bc.lr": positive(),
     "bc.val_fraction": interval(0, 1, open_high=True), "bc.patience": count(1),
     "bc.only": flag(), "bc.nll_beta": at_least_zero(),
@@ -273,15 +276,15 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
                           or setting(cfg, "method.q_filter")):
         problems.append("method.bc_lambda / method.q_filter (TD3+BC(λ), eq 5.1) are TD3 "
                         "baselines; the SAC recipe has none")
-    anchor = setting(cfg, "experimental.bc_anchor")
-    if anchor and (algo != "td3" or kind in (None, "none")
-                   or setting(cfg, "method.bc_lambda") is not None):
-        problems.append("experimental.bc_anchor (a decaying BC term in the shaped actor "
-                        "objective) needs TD3 with a potential (potential.kind=nf|gan) and no "
-                        "method.bc_lambda")
-    elif anchor and _integer(batch) and batch == 0:
-        problems.append("experimental.bc_anchor draws its demo pairs from the actor's demo "
-                        f"batch: {algo}.demo_batch_size must be > 0")
+    anchor = setting(cfg, "td3.bc_anchor") if algo == "td3" else None
+    if anchor != "auto" and _number(anchor) and anchor > 0:  # auto is off where it cannot apply
+        if kind in (None, "none") or setting(cfg, "method.bc_lambda") is not None:
+            problems.append("td3.bc_anchor (a decaying BC term in the shaped actor objective) "
+                            "needs TD3 with a potential (potential.kind=nf|gan) and no "
+                            "method.bc_lambda")
+        elif _integer(batch) and batch == 0:
+            problems.append("td3.bc_anchor draws its demo pairs from the actor's demo batch: "
+                            "td3.demo_batch_size must be > 0")
     proposal = section.get("proposal", "none")
     if proposal not in PROPOSALS:
         problems.append(f"{algo}.proposal={proposal!r} must be one of {', '.join(PROPOSALS)}")

@@ -33,12 +33,15 @@ ALIASES: dict[str, str] = {
     "td3.return_bound": "experimental.return_bound",
     "td3.critic_layer_norm": "experimental.critic_layer_norm",
     "sac.critic_layer_norm": "experimental.critic_layer_norm",
+    "experimental.bc_anchor": "td3.bc_anchor",
+    "experimental.bc_anchor_until": "td3.bc_anchor_until",
 }
 
 #: the value of an optional key where a config lacks it (the values of
 #: ``recipes/config/td3_shaping.yaml``, except ``td3.proposal_until``: a config written
 #: before that key existed never handed over, and ``potential.flow_hidden``: one written
-#: before it existed had [256, 256] flows, so its checkpoints still load; read through
+#: before it existed had [256, 256] flows, so its checkpoints still load, and
+#: ``td3.bc_anchor``: one written before it existed ran without the anchor; read through
 #: :func:`setting` by the validation and by the code that builds the run alike)
 DEFAULTS: dict[str, Any] = {
     "potential.auto_scale.rule": "gradient", "potential.auto_scale.gradient": 1.0,
@@ -48,8 +51,9 @@ DEFAULTS: dict[str, Any] = {
     "experimental.negatives": None, "experimental.floor_margin": None,
     "experimental.compute_dtype": None, "experimental.distill": False,
     "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
-    "experimental.return_bound": "none", "experimental.bc_anchor": None,
-    "experimental.bc_anchor_until": None, "td3.proposal_until": None,
+    "experimental.return_bound": "none", "td3.bc_anchor": None,
+    "td3.bc_anchor_until": None, "env.bc_anchor": None, "env.bc_anchor_until": None,
+    "td3.proposal_until": None,
     "sac.proposal_until": None,
     "potential.flow_hidden": [256, 256], "potential.flow_transforms": 4, "env.num_envs": 1,
     # the SAC recipe had no BC early stopping and never cleared its n-step buffer

@@ -13,7 +13,18 @@ key                 with the reference (``auto``)        without (the thesis, Ap
 ``td3.critic_init`` ``pessimistic`` (−1/(1−γ))           ``default`` (PyTorch's init)
 ``td3.actor_lr``    ``1e-4``                             ``1e-3``
 ``td3.target_update`` ``step`` (after each actor update) ``epoch`` (Algorithm 2 l.20-22)
+``td3.bc_anchor``   the task's ``env.bc_anchor``          off
 ==================  ==================================  ===============================
+
+The BC anchor (``td3.bc_anchor``, :func:`bc_anchor_weight`) adds ``w_t·‖π(s_d) − a_d‖²``
+to the shaped actor objective, with ``w_t`` falling linearly from ``w₀`` to 0 at
+``td3.bc_anchor_until`` env steps. It is a per-task default: a task's env config sets
+``bc_anchor`` / ``bc_anchor_until`` where it was measured to help, which so far is Fetch
+PickAndPlace (100, to 20000 env steps). There the shaped actor left the demonstrated
+actions within the first 400 updates and the run fell from the BC actor's success to
+0.0–0.3 at 8k env steps on every seed measured; with the anchor π stays at the
+demonstrated actions while the critic learns from the reference's data, then RL
+takes over (``benchmarks/results/pp_anchor``).
 
 An explicit value always wins, so ``td3.proposal=none`` alone gives back the
 thesis's TD3 for every method, and the baselines (TD3, TD3+BC-init, TD3+BC(λ),
@@ -56,6 +67,32 @@ def use_proposal(cfg: Any) -> bool:
     return shaped_from_bc(cfg, algo) if choice == "auto" else choice == "bc"
 
 
+def bc_anchor_weight(cfg: Any) -> float:
+    """``w₀`` of the decaying BC anchor (``td3.bc_anchor``), 0 when off. ``auto``: the
+    task's ``env.bc_anchor`` on a shaped, BC-initialised TD3 run with the reference
+    proposal and demo states in the actor batches (``td3.demo_batch_size > 0``), else
+    off; ``null`` is off; a number is used as given (its consistency is checked by
+    :func:`rlshape.config.validate_config`)."""
+    if "td3" not in cfg:
+        return 0.0
+    value = setting(cfg, "td3.bc_anchor")
+    if value == "auto":
+        on = shaped_from_bc(cfg) and use_proposal(cfg) and cfg.td3.get("demo_batch_size", 0) > 0
+        value = setting(cfg, "env.bc_anchor") if on else None
+    return float(value or 0.0)
+
+
+def bc_anchor_end(cfg: Any) -> int:
+    """The env step at which the BC anchor's weight reaches 0 (``td3.bc_anchor_until``;
+    ``auto``: the task's ``env.bc_anchor_until``); unset: ``td3.proposal_until``, else the
+    run's ``env.total_frames``."""
+    value = setting(cfg, "td3.bc_anchor_until") if "td3" in cfg else None
+    if value == "auto":
+        value = setting(cfg, "env.bc_anchor_until")
+    return int(value or (setting(cfg, "td3.proposal_until") if "td3" in cfg else None)
+               or cfg.env.total_frames)
+
+
 def use_return_bound(cfg: Any) -> bool:
     """Whether the TD3 critic target is raised to the demos' discounted returns
     (:mod:`rlshape.data.returns`): ``experimental.return_bound=demos``, or ``auto`` on a
@@ -93,4 +130,5 @@ def target_update_mode(cfg: Any, section: Any) -> str:
 
 
 __all__ = ["REFERENCE_ACTOR_LR", "THESIS_ACTOR_LR", "actor_learning_rate", "algorithm",
+           "bc_anchor_end", "bc_anchor_weight",
            "critic_start", "shaped_from_bc", "target_update_mode", "use_proposal", "use_return_bound"]

@@ -30,8 +30,9 @@ from rlshape.objectives import (FusedSACLoss, FusedTD3Loss, PotentialShapingLoss
 from rlshape.models.proposals import ProposalPolicy, ReferenceProposal
 from rlshape.optim import SoftUpdate, make_adam
 from rlshape.schedules import LinearDecaySchedule
-from rlshape.trainers.options import (actor_learning_rate, algorithm, critic_start,
-                                      target_update_mode, use_proposal, use_return_bound)
+from rlshape.trainers.options import (actor_learning_rate, algorithm, bc_anchor_end,
+                                      bc_anchor_weight, critic_start, target_update_mode,
+                                      use_proposal, use_return_bound)
 from rlshape.trainers.steppers import ShapingSACStepper, ShapingTD3Stepper
 
 __all__ = ["algorithm", "is_hybrid", "Networks", "LossParts", "ReplayParts", "make_networks",
@@ -173,19 +174,16 @@ def _proposal(cfg: Any, section: Any, loss: Any, actor: Any) -> tuple[Any, Any]:
 
 
 def bc_anchor_schedule(cfg: Any) -> LinearDecaySchedule:
-    """The BC anchor's weight: ``experimental.bc_anchor`` at env step 0, linearly to 0
-    at ``experimental.bc_anchor_until`` (default: ``td3.proposal_until``, else the
-    run's ``env.total_frames``)."""
-    until = (setting(cfg, "experimental.bc_anchor_until") or setting(cfg, "td3.proposal_until")
-             or cfg.env.total_frames)
-    return LinearDecaySchedule(float(setting(cfg, "experimental.bc_anchor")), start=0,
-                               window=int(until))
+    """The BC anchor's weight: ``td3.bc_anchor`` (:func:`~rlshape.trainers.options.bc_anchor_weight`)
+    at env step 0, linearly to 0 at ``td3.bc_anchor_until``
+    (:func:`~rlshape.trainers.options.bc_anchor_end`)."""
+    return LinearDecaySchedule(bc_anchor_weight(cfg), start=0, window=bc_anchor_end(cfg))
 
 
 def make_stepper(cfg: Any, parts: LossParts, replay: ShapingReplay) -> Any:
     """TD3: ``ShapingTD3Stepper`` with the policy delay, the critic warm-up, the
     TD3+BC(λ) / Q-filter actor objective (eq 5.1) on hybrid runs, the decaying BC
-    anchor (``experimental.bc_anchor``, :func:`bc_anchor_schedule`) and the target
+    anchor (``td3.bc_anchor``, :func:`bc_anchor_schedule`) and the target
     update after each actor update in ``td3.target_update=step`` mode. SAC:
     ``ShapingSACStepper`` (α learned unless fixed)."""
     algo, section = algorithm(cfg)
@@ -202,7 +200,7 @@ def make_stepper(cfg: Any, parts: LossParts, replay: ShapingReplay) -> Any:
             return td3_bc_actor_loss(loss, states, replay.sample_demos(),
                                      bc_lambda=setting(cfg, "method.bc_lambda"),
                                      q_filter=setting(cfg, "method.q_filter"))
-    elif setting(cfg, "experimental.bc_anchor"):  # J_actor + w_t·J_BC, w_t → 0 (hybrid.py)
+    elif bc_anchor_weight(cfg) > 0:  # J_actor + w_t·J_BC, w_t → 0 (hybrid.py)
         weight = bc_anchor_schedule(cfg)
 
         def objective(states):

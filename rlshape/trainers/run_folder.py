@@ -151,7 +151,8 @@ def check_resume_config(path: Path, config: dict[str, Any]) -> None:
         warnings.warn(f"{path} records no config (written by an older rlshape): the resumed "
                       "command cannot be checked against it", UserWarning, stacklevel=3)
         return
-    diffs = config_differences(_current_layout(json.loads(recorded.read_text()), config), config)
+    diffs = config_differences(_resolved(_current_layout(json.loads(recorded.read_text()), config)),
+                               _resolved(config))
     if diffs:
         lines = "\n  ".join(f"{key}: {old!r} in the checkpoint, {new!r} in this command"
                             for key, old, new in diffs)
@@ -160,6 +161,26 @@ def check_resume_config(path: Path, config: dict[str, Any]) -> None:
             f"{lines}\nA resumed run must keep its config. Rerun with the checkpoint's values, "
             "pass overwrite=true to delete the checkpoints and start over, or choose another "
             "hydra.run.dir.")
+
+
+def _resolved(config: dict[str, Any]) -> dict[str, Any]:
+    """``config`` with the BC anchor's ``auto`` resolved to what the run does
+    (:func:`~rlshape.trainers.options.bc_anchor_weight`), so that a checkpoint written
+    before ``td3.bc_anchor`` existed resumes where ``auto`` leaves it off, and not where it
+    turns it on."""
+    if not all(key in config for key in ("td3", "env", "potential", "bc")):
+        return config
+    from omegaconf import OmegaConf
+
+    from rlshape.trainers.options import bc_anchor_end, bc_anchor_weight
+
+    cfg = OmegaConf.create(config)
+    weight = bc_anchor_weight(cfg)
+    out = json.loads(json.dumps(config, default=str))
+    out["td3"]["bc_anchor"] = weight
+    out["td3"]["bc_anchor_until"] = bc_anchor_end(cfg) if weight > 0 else None
+    out["env"].pop("bc_anchor", None), out["env"].pop("bc_anchor_until", None)
+    return out
 
 
 def checkpoint_extras(config: dict[str, Any], potential: torch.nn.Module | None):

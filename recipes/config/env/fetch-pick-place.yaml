@@ -14,3 +14,6 @@ nstep: 1                 # n-step return not used on short-horizon tasks
 eval_every: 4000         # env steps between evaluations
 eval_episodes: 10
 demo_episodes: 50
+bc_anchor: 100           # td3.bc_anchor=auto on this task: a BC term on the shaped actor, its weight falling
+bc_anchor_until: 20000   # linearly from 100 to 0 at 20k env steps; without it the run fell from the
+                         # BC actor's 1.0 to 0.0-0.3 at 8k (benchmarks/results/pp_anchor)
