@@ -27,7 +27,9 @@ OPTIONS = ["potential.kind", "bc.epochs", "td3.proposal", "td3.proposal_rule",
            "experimental.return_bound", "td3.calibration", "td3.target_update",
            "td3.actor_lr", "potential.observation_smoothing", "potential.auto_scale.gradient",
            "td3.bc_lambda", "method.bc_lambda", "experimental.bc_anchor",
-           "experimental.bc_anchor_until", "experimental.critic_layer_norm"]
+           "experimental.bc_anchor_until", "td3.bc_anchor", "td3.bc_anchor_until",
+           "experimental.critic_layer_norm", "potential.fit.observation_smoothing",
+           "potential.fit.offset_margin", "td3.demo_critic_fraction"]
 
 
 def _get(cfg: dict, dotted: str):
