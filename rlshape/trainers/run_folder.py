@@ -31,10 +31,12 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from omegaconf import OmegaConf
 
 from rlshape.config import regroup_config
 from rlshape.trainers.recorder import PARTIAL_OUTPUTS, clear_partial_run
 from rlshape.trainers.checkpoint import LATEST, checkpoint_names, latest_checkpoint
+from rlshape.trainers.options import bc_anchor_end, bc_anchor_weight
 
 RUN_CONFIG = "run_config.json"
 POTENTIAL_FILE = "potential.pt"
@@ -137,8 +139,6 @@ def prepare_run_folder(run_dir: str | Path, config: dict[str, Any]) -> Path | No
 def _current_layout(saved: dict, current: dict) -> dict:
     """A recorded config in today's grouped layout (:func:`rlshape.config.regroup_config`),
     with the optional keys of ``current`` that did not exist yet at their defaults."""
-    from omegaconf import OmegaConf
-
     return OmegaConf.to_container(regroup_config(saved, defaults_for=_flatten(current)),
                                   resolve=False)
 
@@ -170,10 +170,6 @@ def _resolved(config: dict[str, Any]) -> dict[str, Any]:
     turns it on."""
     if not all(key in config for key in ("td3", "env", "potential", "bc")):
         return config
-    from omegaconf import OmegaConf
-
-    from rlshape.trainers.options import bc_anchor_end, bc_anchor_weight
-
     cfg = OmegaConf.create(config)
     weight = bc_anchor_weight(cfg)
     out = json.loads(json.dumps(config, default=str))
