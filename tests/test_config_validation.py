@@ -127,7 +127,8 @@ def test_old_flat_key_names_are_renamed_on_the_command_line():
         for recipe in ("td3_shaping", "sac_shaping"):
             cfg = compose(recipe)
             for old, new in ALIASES.items():
-                sac_lacks = recipe == "sac_shaping" and "auto_scale" in old  # no scale=auto
+                sac_lacks = recipe == "sac_shaping" and (  # no scale=auto, no TD3-only keys
+                    "auto_scale" in old or new.startswith("td3."))
                 if old.split(".")[0] in cfg and not sac_lacks:  # the new place exists
                     assert OmegaConf.select(cfg, new, default="missing") != "missing", (recipe, new)
         cfg = compose("td3_shaping", overrides=rename_overrides(
