@@ -1,0 +1,8 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- seed=0
+- env.total_frames=160000
+- progress=false
+- experimental.bc_anchor=100
+- experimental.bc_anchor_until=20000
+- checkpoint.every=40000
