@@ -277,7 +277,7 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
         problems.append("method.bc_lambda / method.q_filter (TD3+BC(λ), eq 5.1) are TD3 "
                         "baselines; the SAC recipe has none")
     anchor = setting(cfg, "td3.bc_anchor") if algo == "td3" else None
-    if anchor != "auto" and _number(anchor) and anchor > 0:  # auto is off where it cannot apply
+    if _number(anchor) and anchor > 0:  # an explicit w₀; auto is off where it cannot apply
         if kind in (None, "none") or setting(cfg, "method.bc_lambda") is not None:
             problems.append("td3.bc_anchor (a decaying BC term in the shaped actor objective) "
                             "needs TD3 with a potential (potential.kind=nf|gan) and no "

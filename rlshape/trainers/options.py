@@ -73,9 +73,7 @@ def bc_anchor_weight(cfg: Any) -> float:
     proposal and demo states in the actor batches (``td3.demo_batch_size > 0``), else
     off; ``null`` is off; a number is used as given (its consistency is checked by
     :func:`rlshape.config.validate_config`)."""
-    if "td3" not in cfg:
-        return 0.0
-    value = setting(cfg, "td3.bc_anchor")
+    value = setting(cfg, "td3.bc_anchor")  # the SAC recipe has no td3 section: None
     if value == "auto":
         on = shaped_from_bc(cfg) and use_proposal(cfg) and cfg.td3.get("demo_batch_size", 0) > 0
         value = setting(cfg, "env.bc_anchor") if on else None
@@ -86,11 +84,10 @@ def bc_anchor_end(cfg: Any) -> int:
     """The env step at which the BC anchor's weight reaches 0 (``td3.bc_anchor_until``;
     ``auto``: the task's ``env.bc_anchor_until``); unset: ``td3.proposal_until``, else the
     run's ``env.total_frames``."""
-    value = setting(cfg, "td3.bc_anchor_until") if "td3" in cfg else None
+    value = setting(cfg, "td3.bc_anchor_until")
     if value == "auto":
         value = setting(cfg, "env.bc_anchor_until")
-    return int(value or (setting(cfg, "td3.proposal_until") if "td3" in cfg else None)
-               or cfg.env.total_frames)
+    return int(value or setting(cfg, "td3.proposal_until") or cfg.env.total_frames)
 
 
 def use_return_bound(cfg: Any) -> bool:

@@ -25,6 +25,7 @@ command and never refits the potential.
 """
 from __future__ import annotations
 
+import copy
 import json
 import warnings
 from pathlib import Path
@@ -172,10 +173,11 @@ def _resolved(config: dict[str, Any]) -> dict[str, Any]:
         return config
     cfg = OmegaConf.create(config)
     weight = bc_anchor_weight(cfg)
-    out = json.loads(json.dumps(config, default=str))
+    out = copy.deepcopy(config)
     out["td3"]["bc_anchor"] = weight
     out["td3"]["bc_anchor_until"] = bc_anchor_end(cfg) if weight > 0 else None
-    out["env"].pop("bc_anchor", None), out["env"].pop("bc_anchor_until", None)
+    for key in ("bc_anchor", "bc_anchor_until"):  # read through td3.bc_anchor*=auto above
+        out["env"].pop(key, None)
     return out
 
 
