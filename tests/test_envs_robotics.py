@@ -134,10 +134,12 @@ def test_peg2d_is_planar():
 
     env = make_env("peg2d", seed=0)
     y0 = env.reset()["observation"][1]
+    torch.manual_seed(0)  # the random actions: not whatever the tests before left in torch's RNG
     rollout = env.rollout(10, break_when_any_done=False)  # random actions, y included
     # the y action is zeroed and the mocap target kept at the start y; the Fetch arm
-    # (7 joints behind a soft mocap weld) still sways < 1 mm in y while it moves in
-    # x-z, far inside the hole's 1 cm clearance
+    # (7 joints behind a soft mocap weld) still sways about 1 mm in y while it moves in
+    # x-z (at most 1.5 mm over 60 seeds of random actions; 2.6 mm once, unseeded), far
+    # inside the hole's 1 cm clearance
     torch.testing.assert_close(rollout["next", "observation"][:, 1], y0.expand(10), atol=2e-3, rtol=0)
     demos = expert_demos("peg2d", 2)
     assert (demos["action"][:, 1] == 0).all()
