@@ -1,7 +1,7 @@
 """rlshape's docstring examples: there are enough of them, on the public API.
 
 The examples themselves run as doctests in the README's test command
-(``python -m pytest -q --doctest-modules rlshape tests``); this module checks that
+(``python -m pytest -q -n 2 --doctest-modules rlshape tests``); this module checks that
 they exist where users look for them and that the command keeps running them.
 """
 from __future__ import annotations
