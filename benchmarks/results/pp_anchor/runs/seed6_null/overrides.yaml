@@ -1,0 +1,6 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- seed=6
+- checkpoint.every=40000
+- td3.bc_anchor=null
+- progress=false
