@@ -1,0 +1,5 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- seed=10
+- checkpoint.every=40000
+- progress=false
