@@ -1,0 +1,5 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- seed=11
+- env.total_frames=40000
+- progress=false
