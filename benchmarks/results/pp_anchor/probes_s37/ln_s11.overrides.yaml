@@ -1,0 +1,6 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- experimental.critic_layer_norm=true
+- seed=11
+- env.total_frames=40000
+- progress=false

@@ -1,0 +1,6 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- experimental.critic_layer_norm=true
+- seed=9
+- env.total_frames=32000
+- progress=false
