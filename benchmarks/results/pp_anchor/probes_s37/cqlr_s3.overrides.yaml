@@ -1,0 +1,5 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- seed=3
+- env.total_frames=32000
+- progress=false
