@@ -1,0 +1,6 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- method=shaping_gan
+- checkpoint.every=40000
+- seed=3
+- progress=false
