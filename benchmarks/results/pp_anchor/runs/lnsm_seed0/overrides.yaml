@@ -1,0 +1,6 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- experimental.critic_layer_norm=true
+- potential.fit.observation_smoothing=0.5
+- seed=0
+- progress=false
