@@ -14,7 +14,7 @@ success after step 0, and the return at the last step; then the means.
 from __future__ import annotations
 
 import argparse
-import csv
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -22,11 +22,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from compare_curves import read as read_rows  # noqa: E402  (this folder's run reader)
+
 
 def read(path: str, upto: int | None = None) -> dict[str, list[float]]:
-    """Columns ``step``, ``eval_success``, ``eval_return`` of a ``metrics.csv``."""
-    with open(path) as f:
-        rows = [r for r in csv.DictReader(f) if upto is None or int(r["step"]) <= upto]
+    """Columns ``step``, ``eval_success``, ``eval_return`` of a ``metrics.csv`` (or a run
+    folder's), up to step ``upto``."""
+    rows = [r for r in read_rows(path) if upto is None or r["step"] <= upto]
     if not rows:
         raise ValueError(f"{path} has no evaluation rows")
     return {k: [float(r[k]) for r in rows] for k in ("step", "eval_success", "eval_return")}
