@@ -45,7 +45,7 @@ potential:
     grad_penalty: null   # η (eq 3.30 / 3.33)
     val_fraction: null   # held-out share of the demos for early stopping (default 0: fit on all, Algorithm 2)
     action_smoothing: null # std of the noise on demo actions in the NF fit; null = td3.exploration_noise, so Φ slopes out to the exploration noise (GAN: 0)
-    observation_smoothing: null  # std (in demo stds) of the noise on demo states in the fit
+    observation_smoothing: null  # std (in demo stds) of the noise on demo states in the fit; null: the task's env.observation_smoothing on anchored flow-shaped runs (PickAndPlace: 0.5), else the potential's default (NF 0.1, GAN 0)
     action_std_floor: null # floor on the demo action std in Φ's input normaliser (default 0.1); 1.0 = raw action units
     offset_margin: null  # NF: log b = median demo log p − this (nats; default 8)
 
@@ -53,13 +53,13 @@ method:                  # the baselines' options (§5.1), set by the method pre
   bc_lambda: null        # λ of TD3+BC(λ), eq 5.1 (with potential.kind=none), e.g. method=td3_bc_1e-4
   q_filter: false        # with bc_lambda: BC only where Q(s,a_demo) > Q(s,π(s))
 
-experimental:            # measured options that are off by default and not in the thesis (README, benchmarks/results)
+experimental:            # measured options not in the thesis, off by default except where a task's env config turns them on (README, benchmarks/results)
   negatives: null        # GAN: share of the critic's fakes replaced by random (s, a) pairs, so D peaks at the demos; null = 0 (Algorithm 1)
   floor_margin: null     # GAN: Φ/k floored softly at b − this (a flat region, §5.4); null = no floor (eq 4.2)
   compute_dtype: null    # bfloat16: the frozen Φ's matmuls in bf16 (fast on CPUs with AMX and on GPUs; Φ within ~1e-2); null = fp32
   distill: false         # true: the fitted Φ is replaced by a small MLP regressed on it (rlshape.potentials.DistilledPotential)
   critic_warmup: 0       # critic-only updates before the actor starts learning
-  critic_layer_norm: false # LayerNorm in the critic's hidden layers (RLPD)
+  critic_layer_norm: auto # LayerNorm in the critic's hidden layers (RLPD); auto: the task's env.critic_layer_norm on anchored flow-shaped runs (PickAndPlace: true, with env.observation_smoothing), else false
   return_bound: none     # demos: the critic target is raised to the demo transition's discounted return, a lower bound on Q* (He et al. 2017), needs td3.demo_critic_fraction > 0; none: TD3's target; auto: demos for shaped methods with BC-init
 
 bc:

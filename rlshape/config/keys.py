@@ -53,6 +53,7 @@ DEFAULTS: dict[str, Any] = {
     "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
     "experimental.return_bound": "none", "td3.bc_anchor": None,
     "td3.bc_anchor_until": None, "env.bc_anchor": None, "env.bc_anchor_until": None,
+    "env.critic_layer_norm": None, "env.observation_smoothing": None,
     "td3.proposal_until": None,
     "sac.proposal_until": None,
     "potential.flow_hidden": [256, 256], "potential.flow_transforms": 4, "env.num_envs": 1,

@@ -16,6 +16,15 @@ key                 with the reference (``auto``)        without (the thesis, Ap
 ``td3.bc_anchor``   the task's ``env.bc_anchor``          off
 ==================  ==================================  ===============================
 
+Two more per-task defaults ride on the anchor (:func:`task_stabilisers`): on an
+anchored run with a flow potential, ``experimental.critic_layer_norm=auto`` takes the
+task's ``env.critic_layer_norm`` and an unset ``potential.fit.observation_smoothing``
+the task's ``env.observation_smoothing``. They were measured as a pair on Fetch
+PickAndPlace (LayerNorm critic, Φ fitted on demo states smoothed by 0.5 demo stds):
+over twelve seeds the lowest evaluation in the first 32k env steps rose from 0.63 to
+0.83 on average, while neither alone moved it (0.65, 0.66); the final success and
+return at 160k were unchanged (``benchmarks/results/pp_anchor``).
+
 The BC anchor (``td3.bc_anchor``, :func:`bc_anchor_weight`) adds ``w_t·‖π(s_d) − a_d‖²``
 to the shaped actor objective, with ``w_t`` falling linearly from ``w₀`` to 0 at
 ``td3.bc_anchor_until`` env steps. It is a per-task default: a task's env config sets
@@ -80,6 +89,32 @@ def bc_anchor_weight(cfg: Any) -> float:
     return float(value or 0.0)
 
 
+def task_stabilisers(cfg: Any) -> bool:
+    """Whether the run takes its task's ``env.critic_layer_norm`` and
+    ``env.observation_smoothing``: a TD3 run with the BC anchor on
+    (:func:`bc_anchor_weight`) and a flow potential, the runs they were measured on."""
+    return bc_anchor_weight(cfg) > 0 and cfg.potential.kind in ("nf", "flow")
+
+
+def critic_layer_norm(cfg: Any) -> bool:
+    """``experimental.critic_layer_norm``; ``auto``: the task's ``env.critic_layer_norm``
+    where :func:`task_stabilisers` holds, else off."""
+    value = setting(cfg, "experimental.critic_layer_norm")
+    if value == "auto":
+        value = task_stabilisers(cfg) and setting(cfg, "env.critic_layer_norm")
+    return bool(value)
+
+
+def observation_smoothing(cfg: Any) -> float | None:
+    """``potential.fit.observation_smoothing``; unset: the task's
+    ``env.observation_smoothing`` where :func:`task_stabilisers` holds, else ``None``
+    (the potential's own default)."""
+    value = setting(cfg, "potential.fit.observation_smoothing")
+    if value is None and "env" in cfg and task_stabilisers(cfg):
+        value = setting(cfg, "env.observation_smoothing")
+    return None if value is None else float(value)
+
+
 def bc_anchor_end(cfg: Any) -> int:
     """The env step at which the BC anchor's weight reaches 0 (``td3.bc_anchor_until``;
     ``auto``: the task's ``env.bc_anchor_until``); unset: ``td3.proposal_until``, else the
@@ -127,5 +162,5 @@ def target_update_mode(cfg: Any, section: Any) -> str:
 
 
 __all__ = ["REFERENCE_ACTOR_LR", "THESIS_ACTOR_LR", "actor_learning_rate", "algorithm",
-           "bc_anchor_end", "bc_anchor_weight",
-           "critic_start", "shaped_from_bc", "target_update_mode", "use_proposal", "use_return_bound"]
+           "bc_anchor_end", "bc_anchor_weight", "critic_layer_norm",
+           "critic_start", "observation_smoothing", "task_stabilisers", "shaped_from_bc", "target_update_mode", "use_proposal", "use_return_bound"]

@@ -31,7 +31,8 @@ from rlshape.models.proposals import ProposalPolicy, ReferenceProposal
 from rlshape.optim import SoftUpdate, make_adam
 from rlshape.schedules import LinearDecaySchedule
 from rlshape.trainers.options import (actor_learning_rate, algorithm, bc_anchor_end,
-                                      bc_anchor_weight, critic_start, target_update_mode,
+                                      bc_anchor_weight, critic_layer_norm, critic_start,
+                                      target_update_mode,
                                       use_proposal, use_return_bound)
 from rlshape.trainers.steppers import ShapingSACStepper, ShapingTD3Stepper
 
@@ -70,7 +71,7 @@ def make_networks(cfg: Any, task: Any, device: Any) -> Networks:
         bc_kwargs.update(criterion="nll", action_low=spec.space.low, action_high=spec.space.high,
                          nll_beta=setting(cfg, "bc.nll_beta"))
     critic = make_critic(obs_dim, act_dim, section.hidden, device=device,
-                         layer_norm=bool(setting(cfg, "experimental.critic_layer_norm")),
+                         layer_norm=critic_layer_norm(cfg),
                          obs_stats=stats, initial_value=critic_start(cfg, section))
     return Networks(actor, critic, bc_kwargs)
 

@@ -8,6 +8,7 @@ from typing import Any
 import torch
 
 from rlshape.config import regroup_config, setting
+from rlshape.trainers.options import observation_smoothing
 
 
 def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim: int, *,
@@ -56,6 +57,8 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
             "potential.fit.action_std_floor", *own)
     extra = {key.rpartition(".")[2]: float(value) for key in keys
              if (value := opt(key)) is not None}
+    if (smoothing := observation_smoothing(cfg)) is not None:  # the task's, where unset
+        extra["observation_smoothing"] = smoothing
     if kind in ("nf", "flow"):
         extra["hidden_features"] = tuple(int(h) for h in opt("potential.flow_hidden"))
         extra["num_transforms"] = int(opt("potential.flow_transforms"))

@@ -37,7 +37,8 @@ from omegaconf import OmegaConf
 from rlshape.config import regroup_config
 from rlshape.trainers.recorder import PARTIAL_OUTPUTS, clear_partial_run
 from rlshape.trainers.checkpoint import LATEST, checkpoint_names, latest_checkpoint
-from rlshape.trainers.options import bc_anchor_end, bc_anchor_weight
+from rlshape.trainers.options import (bc_anchor_end, bc_anchor_weight, critic_layer_norm,
+                                      observation_smoothing)
 
 RUN_CONFIG = "run_config.json"
 POTENTIAL_FILE = "potential.pt"
@@ -168,7 +169,8 @@ def _resolved(config: dict[str, Any]) -> dict[str, Any]:
     """``config`` with the BC anchor's ``auto`` resolved to what the run does
     (:func:`~rlshape.trainers.options.bc_anchor_weight`), so that a checkpoint written
     before ``td3.bc_anchor`` existed resumes where ``auto`` leaves it off, and not where it
-    turns it on."""
+    turns it on; the same for the task's stabilisers that ride on the anchor
+    (:func:`~rlshape.trainers.options.task_stabilisers`)."""
     if not all(key in config for key in ("td3", "env", "potential", "bc")):
         return config
     cfg = OmegaConf.create(config)
@@ -176,8 +178,10 @@ def _resolved(config: dict[str, Any]) -> dict[str, Any]:
     out = copy.deepcopy(config)
     out["td3"]["bc_anchor"] = weight
     out["td3"]["bc_anchor_until"] = bc_anchor_end(cfg) if weight > 0 else None
-    for key in ("bc_anchor", "bc_anchor_until"):  # read through td3.bc_anchor*=auto above
-        out["env"].pop(key, None)
+    out.setdefault("experimental", {})["critic_layer_norm"] = critic_layer_norm(cfg)
+    out["potential"].setdefault("fit", {})["observation_smoothing"] = observation_smoothing(cfg)
+    for key in ("bc_anchor", "bc_anchor_until", "critic_layer_norm", "observation_smoothing"):
+        out["env"].pop(key, None)  # read through the auto values above
     return out
 
 

@@ -17,3 +17,6 @@ demo_episodes: 50
 bc_anchor: 100           # td3.bc_anchor=auto on this task: a BC term on the shaped actor, its weight falling
 bc_anchor_until: 20000   # linearly from 100 to 0 at 20k env steps; without it the run fell from the
                          # BC actor's 1.0 to 0.0-0.3 at 8k (benchmarks/results/pp_anchor)
+critic_layer_norm: true  # experimental.critic_layer_norm=auto on anchored flow-shaped runs, together with
+observation_smoothing: 0.5 # Φ fitted on demo states smoothed by 0.5 demo stds: the dip where the anchor
+                         # ends fell from a lowest evaluation of 0.63 to 0.83 (mean of 12 seeds, to 32k)
