@@ -1,0 +1,7 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- experimental.critic_layer_norm=true
+- potential.fit.observation_smoothing=0.5
+- checkpoint.every=40000
+- seed=11
+- progress=false
