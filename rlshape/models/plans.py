@@ -82,6 +82,10 @@ class MLPPlan:
 
     def __init__(self, steps: list, in_features: int, norm: tuple | None = None) -> None:
         self.steps, self.in_features, self.norm = steps, in_features, norm
+        # LayerNorm normalises the last dim: features-first it needs a transposed copy,
+        # and forward + backward of a [2, 256, 256] critic took 11.2 ms against 7.5 ms
+        # row-major (5.4 and 6.6 ms without LayerNorm), so such a plan stays row-major
+        self.rows_only = any(isinstance(step, _LayerNormStep) for step in steps)
 
     @classmethod
     def of(cls, module: TensorDictModuleBase, names: dict[int, tuple]) -> "MLPPlan | None":
@@ -129,14 +133,15 @@ class MLPPlan:
         # Features-first layout h = W·x + b ([C, out, N]): the weight gradient
         # grad·xᵀ then comes out in the parameter's own [out, in] layout (no copy
         # when it is accumulated), and each layer is one (b)addmm / baddbmm.
-        # Up to ROWS_MAX rows (acting), row-major x·Wᵀ + b is the faster one.
+        # Up to ROWS_MAX rows (acting), and with LayerNorm steps, row-major x·Wᵀ + b is
+        # the faster one.
         shape = x.shape[:-1]
         x = (x.reshape(x.shape[0], -1, x.shape[-1]) if copies else x.reshape(-1, x.shape[-1]))
         if self.norm is not None:  # Standardized: loc/scale are buffers in ``params``
             (name, clip), sl = self.norm, (slice(None), None) if copies else (None,)
             x = Standardized.standardize(x, params.get(name + ("loc",))[sl],
                                          params.get(name + ("scale",))[sl], clip)
-        rows = x.shape[-2] <= ROWS_MAX
+        rows = self.rows_only or x.shape[-2] <= ROWS_MAX
         if not rows:
             x = x.transpose(-1, -2)
         for step in self.steps:
