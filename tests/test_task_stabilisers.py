@@ -79,6 +79,10 @@ def test_a_checkpoint_from_before_the_keys_is_refused_where_auto_turns_them_on(t
     (tmp_path / RUN_CONFIG).write_text(json.dumps(old))
     with pytest.raises(RunFolderError, match="critic_layer_norm: False in the checkpoint, True"):
         check_resume_config(tmp_path, current)
+    # the overrides the docs give for the default of before resume it
+    before = OmegaConf.to_container(compose("env=fetch-pick-place", "env.critic_layer_norm=false",
+                                            "env.observation_smoothing=null"), resolve=True)
+    check_resume_config(tmp_path, before)
     old["experimental"]["critic_layer_norm"] = True
     old["potential"]["fit"]["observation_smoothing"] = 0.5
     (tmp_path / RUN_CONFIG).write_text(json.dumps(old))

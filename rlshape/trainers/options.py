@@ -22,8 +22,10 @@ task's ``env.critic_layer_norm`` and an unset ``potential.fit.observation_smooth
 the task's ``env.observation_smoothing``. They were measured as a pair on Fetch
 PickAndPlace (LayerNorm critic, Φ fitted on demo states smoothed by 0.5 demo stds):
 over twelve seeds the lowest evaluation in the first 32k env steps rose from 0.63 to
-0.83 on average, while neither alone moved it (0.65, 0.66); the final success and
-return at 160k were unchanged (``benchmarks/results/pp_anchor``).
+0.83 on average, while neither alone moved it (0.65, 0.66). At 160k all twelve seeds
+ended at success 1.0 (ten before) and the mean final return rose from −7.0 to −6.0,
+though evaluations below 0.9 after 40k were more frequent (1.75 per run against 1.08;
+``benchmarks/results/pp_anchor``).
 
 The BC anchor (``td3.bc_anchor``, :func:`bc_anchor_weight`) adds ``w_t·‖π(s_d) − a_d‖²``
 to the shaped actor objective, with ``w_t`` falling linearly from ``w₀`` to 0 at

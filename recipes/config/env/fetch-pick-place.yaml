@@ -19,4 +19,4 @@ bc_anchor_until: 20000   # linearly from 100 to 0 at 20k env steps; without it t
                          # BC actor's 1.0 to 0.0-0.3 at 8k (benchmarks/results/pp_anchor)
 critic_layer_norm: true  # experimental.critic_layer_norm=auto on anchored flow-shaped runs, together with
 observation_smoothing: 0.5 # Φ fitted on demo states smoothed by 0.5 demo stds: the dip where the anchor
-                         # ends fell from a lowest evaluation of 0.63 to 0.83 (mean of 12 seeds, to 32k)
+                         # ends: lowest evaluation to 40k 0.63 -> 0.82, 12 of 12 seeds at 1.0 at 160k (10 before)
