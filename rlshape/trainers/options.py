@@ -112,7 +112,7 @@ def observation_smoothing(cfg: Any) -> float | None:
     ``env.observation_smoothing`` where :func:`task_stabilisers` holds, else ``None``
     (the potential's own default)."""
     value = setting(cfg, "potential.fit.observation_smoothing")
-    if value is None and "env" in cfg and task_stabilisers(cfg):
+    if value is None and task_stabilisers(cfg):
         value = setting(cfg, "env.observation_smoothing")
     return None if value is None else float(value)
 
@@ -164,5 +164,6 @@ def target_update_mode(cfg: Any, section: Any) -> str:
 
 
 __all__ = ["REFERENCE_ACTOR_LR", "THESIS_ACTOR_LR", "actor_learning_rate", "algorithm",
-           "bc_anchor_end", "bc_anchor_weight", "critic_layer_norm",
-           "critic_start", "observation_smoothing", "task_stabilisers", "shaped_from_bc", "target_update_mode", "use_proposal", "use_return_bound"]
+           "bc_anchor_end", "bc_anchor_weight", "critic_layer_norm", "critic_start",
+           "observation_smoothing", "shaped_from_bc", "target_update_mode", "task_stabilisers",
+           "use_proposal", "use_return_bound"]

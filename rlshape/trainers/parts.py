@@ -32,8 +32,7 @@ from rlshape.optim import SoftUpdate, make_adam
 from rlshape.schedules import LinearDecaySchedule
 from rlshape.trainers.options import (actor_learning_rate, algorithm, bc_anchor_end,
                                       bc_anchor_weight, critic_layer_norm, critic_start,
-                                      target_update_mode,
-                                      use_proposal, use_return_bound)
+                                      target_update_mode, use_proposal, use_return_bound)
 from rlshape.trainers.steppers import ShapingSACStepper, ShapingTD3Stepper
 
 __all__ = ["algorithm", "is_hybrid", "Networks", "LossParts", "ReplayParts", "make_networks",

@@ -53,11 +53,10 @@ def fit_potential_from_config(cfg: Any, demos, observation_dim: int, action_dim:
     # constructors do not accept them)
     own = {"nf": ("potential.fit.offset_margin",), "flow": ("potential.fit.offset_margin",),
            "gan": ("experimental.negatives", "experimental.floor_margin")}.get(kind, ())
-    keys = ("potential.fit.action_smoothing", "potential.fit.observation_smoothing",
-            "potential.fit.action_std_floor", *own)
+    keys = ("potential.fit.action_smoothing", "potential.fit.action_std_floor", *own)
     extra = {key.rpartition(".")[2]: float(value) for key in keys
              if (value := opt(key)) is not None}
-    if (smoothing := observation_smoothing(cfg)) is not None:  # the task's, where unset
+    if (smoothing := observation_smoothing(cfg)) is not None:  # unset: the task's, if any
         extra["observation_smoothing"] = smoothing
     if kind in ("nf", "flow"):
         extra["hidden_features"] = tuple(int(h) for h in opt("potential.flow_hidden"))
