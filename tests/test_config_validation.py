@@ -57,7 +57,8 @@ def test_consistent_config_passes(algo):
      "potential.auto_scale.gradient=0 must be a number > 0"),
     ("td3", {"potential": {"fit": {"epochs": 0}}}, "potential.fit.epochs=0 must be null or an integer >= 1"),
     ("td3", {"method": {"bc_lambda": -1}}, "method.bc_lambda=-1 must be null or a number >= 0"),
-    ("td3", {"experimental": {"return_bound": "mc"}}, "experimental.return_bound='mc' must be"),
+    ("td3", {"experimental": {"return_bound": "demos"}},
+     "experimental.return_bound='demos': the option was removed"),
     ("sac", {"method": {"bc_lambda": 0.1}}, "method.bc_lambda / method.q_filter (TD3+BC(λ), eq 5.1) are TD3 baselines"),
     ("td3", {"td3": {"obs_norm": "demos"}}, "td3.obs_norm='demos' must be true or false"),
     ("sac", {"experimental": {"critic_layer_norm": 1}},
@@ -116,7 +117,7 @@ def test_recipe_refuses_a_bad_value_before_fitting(tmp_path):
 
 
 def test_old_flat_key_names_are_renamed_on_the_command_line():
-    from rlshape.config import ALIASES, rename_overrides
+    from rlshape.config import ALIASES, REMOVED, rename_overrides
 
     assert rename_overrides(["potential.epochs=5", "+potential.distill=true",
                              "td3.bc_lambda=0.1,0.01", "~td3.critic_warmup", "-m",
@@ -129,7 +130,7 @@ def test_old_flat_key_names_are_renamed_on_the_command_line():
             for old, new in ALIASES.items():
                 sac_lacks = recipe == "sac_shaping" and (  # no scale=auto, no TD3-only keys
                     "auto_scale" in old or new.startswith("td3."))
-                if old.split(".")[0] in cfg and not sac_lacks:  # the new place exists
+                if old.split(".")[0] in cfg and not sac_lacks and new not in REMOVED:
                     assert OmegaConf.select(cfg, new, default="missing") != "missing", (recipe, new)
         cfg = compose("td3_shaping", overrides=rename_overrides(
             ["potential.epochs=7", "potential.auto_scale_rule=drop", "td3.q_filter=true"]))
@@ -143,20 +144,52 @@ def test_setting_reads_the_config_or_the_default():
     cfg = _cfg("sac")
     assert setting(cfg, "method.bc_lambda") is None and setting(cfg, "experimental.critic_warmup") == 0
     assert setting(_cfg(method={"q_filter": True}), "method.q_filter") is True
-    assert set(DEFAULTS) >= {"potential.auto_scale.rule", "experimental.return_bound"}
+    assert set(DEFAULTS) >= {"potential.auto_scale.rule", "experimental.critic_warmup"}
     with pytest.raises(KeyError, match="td3.nope"):
         setting(cfg, "td3.nope")
+
+
+def test_a_removed_key_reads_as_absent_at_its_inert_value_and_is_refused_otherwise(tmp_path):
+    """``experimental.return_bound`` is gone: a command or a recorded config (a
+    checkpoint written before) that holds ``none``, what the code now always does,
+    reads as if it lacked the key; any other value is refused with the reason."""
+    import json
+
+    from test_trainers import compose
+
+    from rlshape.config import REMOVED, regroup_config, rename_overrides
+    from rlshape.trainers.run_folder import RUN_CONFIG, RunFolderError, check_resume_config
+
+    assert set(REMOVED) == {"experimental.return_bound"}
+    assert rename_overrides(["seed=1", "td3.return_bound=none", "experimental.return_bound=none",
+                             "~experimental.return_bound"]) == ["seed=1"]
+    for arg in ("experimental.return_bound=auto", "td3.return_bound=demos"):
+        with pytest.raises(ValueError, match="return_bound was removed: it raised the critic"):
+            rename_overrides([arg])
+    old = {"td3": {"gamma": 0.9, "return_bound": "none"}, "experimental": {"negatives": 0.5}}
+    assert OmegaConf.to_container(regroup_config(old)) == {
+        "td3": {"gamma": 0.9}, "experimental": {"negatives": 0.5}}
+    current = OmegaConf.to_container(compose(), resolve=True)
+    assert "return_bound" not in current["experimental"]
+    recorded = json.loads(json.dumps(current))
+    recorded["experimental"]["return_bound"] = "none"
+    (tmp_path / RUN_CONFIG).write_text(json.dumps(recorded))
+    check_resume_config(tmp_path, current)  # resumes: the run did what the code does now
+    recorded["experimental"]["return_bound"] = "auto"
+    (tmp_path / RUN_CONFIG).write_text(json.dumps(recorded))
+    with pytest.raises(RunFolderError, match="experimental.return_bound: 'auto' in the checkpoint"):
+        check_resume_config(tmp_path, current)
 
 
 def test_regroup_config_moves_the_old_flat_keys():
     from rlshape.config import regroup_config
 
     old = {"potential": {"kind": "gan", "epochs": 3, "negatives": 0.5, "auto_scale_rule": "drop"},
-           "td3": {"gamma": 0.9, "bc_lambda": 0.1, "return_bound": "demos"}}
+           "td3": {"gamma": 0.9, "bc_lambda": 0.1, "critic_warmup": 5}}
     new = OmegaConf.to_container(regroup_config(old))
     assert new == {"potential": {"kind": "gan", "fit": {"epochs": 3}, "auto_scale": {"rule": "drop"}},
                    "td3": {"gamma": 0.9}, "method": {"bc_lambda": 0.1},
-                   "experimental": {"negatives": 0.5, "return_bound": "demos"}}
+                   "experimental": {"negatives": 0.5, "critic_warmup": 5}}
     assert OmegaConf.to_container(regroup_config(new)) == new  # the grouped layout is kept
 
 

@@ -19,7 +19,7 @@ from torchrl.objectives import TD3Loss
 from rlshape.models import ProposalPolicy, ReferenceProposal
 from rlshape.objectives import FusedTD3Loss, PotentialShapingLoss
 from rlshape.runs import validate_config
-from rlshape.trainers.options import critic_start, use_proposal, use_return_bound
+from rlshape.trainers.options import critic_start, use_proposal
 from rlshape.trainers.hooks import ReferenceProposalHook
 
 from helpers import linear_potential, point_latest_at
@@ -235,13 +235,12 @@ def test_reference_hook_copies_once_and_checkpoints_the_reference():
 
 
 def _cfg(kind="nf", proposal="auto", bc_epochs=10, bc_lambda=None, only=False,
-         init="auto", bound="auto", fraction=0.25, until=None, rule="confident"):
+         init="auto", fraction=0.25, until=None, rule="confident"):
     return OmegaConf.create({
         "env": {"name": "reach2d", "horizon": 20},
         "potential": {"kind": kind},
         "bc": {"epochs": bc_epochs, "only": only},
         "method": {"bc_lambda": bc_lambda},
-        "experimental": {"return_bound": bound},
         "td3": {"proposal": proposal, "nstep": 1, "gamma": 0.95, "demo_batch_size": 8,
                 "critic_init": init, "demo_critic_fraction": fraction,
                 "proposal_until": until, "proposal_rule": rule},
@@ -318,20 +317,12 @@ def test_confident_rule_hands_over_only_where_both_critics_agree():
         ProposalPolicy(actor, ref, loss, rule="best")
 
 
-def test_recipe_critic_init_and_return_bound_choice():
+def test_recipe_critic_init_choice():
     assert critic_start(_cfg(), _cfg().td3) == pytest.approx(-20.0)  # shaped + BC-init
     for cfg in (_cfg(kind="none"), _cfg(bc_epochs=0), _cfg(init="default")):
         assert critic_start(cfg, cfg.td3) is None  # the baselines keep PyTorch's init
     cfg = _cfg(kind="none", init="pessimistic")
     assert critic_start(cfg, cfg.td3) == pytest.approx(-20.0)
-    assert use_return_bound(_cfg())
-    assert not use_return_bound(_cfg(kind="none")) and not use_return_bound(_cfg(bound="none"))
-    assert not use_return_bound(_cfg(fraction=0.0))  # no demo rows in the critic batches
-    assert use_return_bound(_cfg(kind="none", bound="demos"))
-    with pytest.raises(ValueError, match="return_bound=demos needs demo transitions"):
-        validate_config(_cfg(bound="demos", fraction=0.0), 100)
-    with pytest.raises(ValueError, match="return_bound='mc' must be"):
-        validate_config(_cfg(bound="mc"), 100)
 
 
 def test_shipped_recipe_config_uses_the_reference_and_keeps_the_thesis_one_override_away():
@@ -344,7 +335,6 @@ def test_shipped_recipe_config_uses_the_reference_and_keeps_the_thesis_one_overr
     assert critic_start(cfg, cfg.td3) == pytest.approx(-1.0 / (1.0 - cfg.td3.gamma))
     assert actor_learning_rate(cfg, cfg.td3) == pytest.approx(1e-4)
     assert target_update_mode(cfg, cfg.td3) == "step"
-    assert not use_return_bound(cfg)  # measured not to help: stays opt-in
     for thesis in (compose("td3.proposal=none"), compose("method=shaping_nf_thesis"),
                    compose("method=shaping_gan_thesis")):  # Algorithm 2 / Appendix A
         assert not use_proposal(thesis) and critic_start(thesis, thesis.td3) is None
@@ -354,15 +344,12 @@ def test_shipped_recipe_config_uses_the_reference_and_keeps_the_thesis_one_overr
         baseline = compose(f"method={method}")  # the baselines never get the reference
         assert not use_proposal(baseline) and critic_start(baseline, baseline.td3) is None
         assert actor_learning_rate(baseline, baseline.td3) == pytest.approx(1e-3)
-    on = compose("experimental.return_bound=auto")
-    assert use_return_bound(on)
 
 
 def test_recipe_with_the_options_trains_checkpoints_and_resumes_its_reference(tmp_path):
     from test_trainers import build, metrics
 
-    opts = ("td3.proposal=auto", "td3.critic_init=auto", "experimental.return_bound=auto",
-            "checkpoint.every=400")
+    opts = ("td3.proposal=auto", "td3.critic_init=auto", "checkpoint.every=400")
     run = build(tmp_path, *opts)
     assert isinstance(run.policy, ProposalPolicy)
     assert run.loss.__dict__["bootstrap_proposal"] is run.policy.proposal
@@ -396,7 +383,6 @@ def test_reference_presets_bundle_the_measured_options(kind):
     assert cfg.td3.proposal_until == 120000  # π alone for the robot tasks' last 40k steps
     assert critic_start(cfg, cfg.td3) == pytest.approx(-1.0 / (1.0 - cfg.td3.gamma))
     assert cfg.td3.actor_lr == pytest.approx(1e-4) and cfg.td3.target_update == "step"
-    assert not use_return_bound(cfg)
     validate_config(cfg, 1000)
 
 

@@ -152,13 +152,17 @@ def test_a_checkpoint_recorded_in_the_old_flat_layout_resumes(tmp_path):
 
     from test_trainers import compose
 
-    from rlshape.config import ALIASES
+    from rlshape.config import ALIASES, REMOVED
     from rlshape.trainers.run_folder import RUN_CONFIG, check_resume_config
 
     current = OmegaConf.to_container(compose(), resolve=True)
     old = json.loads(json.dumps(current))
     for flat, grouped in ALIASES.items():
         if flat.startswith("sac."):
+            continue
+        if grouped in REMOVED:  # a key since removed, recorded at what the code now does
+            head, _, name = flat.rpartition(".")
+            old[head][name] = REMOVED[grouped][0]
             continue
         *parents, leaf = grouped.split(".")
         node = old

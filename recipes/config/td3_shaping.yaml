@@ -60,7 +60,6 @@ experimental:            # measured options not in the thesis, off by default ex
   distill: false         # true: the fitted Φ is replaced by a small MLP regressed on it (rlshape.potentials.DistilledPotential)
   critic_warmup: 0       # critic-only updates before the actor starts learning
   critic_layer_norm: auto # LayerNorm in the critic's hidden layers (RLPD); auto: the task's env.critic_layer_norm on anchored flow-shaped runs (PickAndPlace: true, with env.observation_smoothing), else false
-  return_bound: none     # demos: the critic target is raised to the demo transition's discounted return, a lower bound on Q* (He et al. 2017), needs td3.demo_critic_fraction > 0; none: TD3's target; auto: demos for shaped methods with BC-init
 
 bc:
   epochs: 2000           # BC pre-training of the actor (§4.4.3, Appendix A: 2000); 0 disables it

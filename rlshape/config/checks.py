@@ -11,8 +11,8 @@ reported in one ``ValueError`` that names the key, its value and what is allowed
   and ``device`` one this machine has;
 * **consistency**: names of tasks and potentials, ``nstep`` within the episode,
   the actor's demo batch within the demo set (when its size is known), options
-  that need another one (``return_bound=demos`` needs demo transitions in the
-  critic batches, ``proposal=bc`` and ``bc.only`` need BC epochs).
+  that need another one (``proposal=bc`` and ``bc.only`` need BC epochs), and no
+  removed option (:data:`~rlshape.config.keys.REMOVED`) set.
 
 The env and method *config groups* are checked by Hydra itself, which lists the
 available options. The key layout, the old names and the defaults live in
@@ -25,7 +25,7 @@ from typing import Any, Callable
 
 import torch
 
-from rlshape.config.keys import POTENTIAL_KINDS, lookup, setting
+from rlshape.config.keys import POTENTIAL_KINDS, REMOVED, lookup, setting
 
 #: TorchRL logger names the recipes accept in ``logger.backends``
 LOGGER_BACKENDS: tuple[str, ...] = ("csv", "tensorboard", "wandb", "mlflow")
@@ -224,9 +224,9 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     is not above ``num_demo_pairs``; ``td3.demo_critic_fraction`` lies in
     ``[0, 1)``; ``td3.target_update`` is ``epoch``, ``step`` or ``auto``;
     ``potential.auto_scale.rule`` is ``drop`` or ``gradient``; ``bc.only`` and
-    ``td3.proposal=bc`` / ``sac.proposal=bc`` have BC epochs; ``td3.critic_init``,
-    ``experimental.return_bound`` and ``td3.proposal_rule`` are among their
-    choices, and the TD3-only options are not set for SAC.
+    ``td3.proposal=bc`` / ``sac.proposal=bc`` have BC epochs; ``td3.critic_init``
+    and ``td3.proposal_rule`` are among their choices, the TD3-only options are not
+    set for SAC, and no removed option is set.
     """
     from rlshape.envs import TASK_NAMES
     from rlshape.models.proposals import PROPOSALS, SELECTION_RULES
@@ -267,14 +267,10 @@ def validate_config(cfg: Any, num_demo_pairs: int | None = None) -> None:
     init = section.get("critic_init", "default")
     if init not in ("auto", "default", "pessimistic"):
         problems.append(f"{algo}.critic_init={init!r} must be 'auto', 'default' or 'pessimistic'")
-    bound = setting(cfg, "experimental.return_bound")
-    if bound not in ("auto", "demos", "none"):
-        problems.append(f"experimental.return_bound={bound!r} must be 'auto', 'demos' or 'none'")
-    elif bound != "none" and algo != "td3":
-        problems.append(f"experimental.return_bound={bound!r} is a TD3 option; use none")
-    elif bound == "demos" and not section.get("demo_critic_fraction"):
-        problems.append(f"experimental.return_bound=demos needs demo transitions in the critic "
-                        f"batches ({algo}.demo_critic_fraction > 0)")
+    for key, (inert, why) in REMOVED.items():
+        present, value = lookup(cfg, key)
+        if present and value != inert:
+            problems.append(f"{key}={value!r}: the option was removed ({why}); drop it")
     if algo != "td3" and (setting(cfg, "method.bc_lambda") is not None
                           or setting(cfg, "method.q_filter")):
         problems.append("method.bc_lambda / method.q_filter (TD3+BC(λ), eq 5.1) are TD3 "

@@ -51,7 +51,7 @@ DEFAULTS: dict[str, Any] = {
     "experimental.negatives": None, "experimental.floor_margin": None,
     "experimental.compute_dtype": None, "experimental.distill": False,
     "experimental.critic_warmup": 0, "experimental.critic_layer_norm": False,
-    "experimental.return_bound": "none", "td3.bc_anchor": None,
+    "td3.bc_anchor": None,
     "td3.bc_anchor_until": None, "env.bc_anchor": None, "env.bc_anchor_until": None,
     "env.critic_layer_norm": None, "env.observation_smoothing": None,
     "td3.proposal_until": None,
@@ -61,6 +61,15 @@ DEFAULTS: dict[str, Any] = {
     "bc.val_fraction": 0.0, "bc.patience": 50, "sac.nstep_clear": False,
     # SAC's NLL BC was eq 4.14 before the β-NLL option
     "bc.nll_beta": 0.0,
+}
+
+
+#: keys that earlier versions had and this one does not, each with the value that does
+#: what the code does now: a recorded config or a command that holds that value reads
+#: as if the key were absent; any other value is refused with the reason
+REMOVED: dict[str, tuple[Any, str]] = {
+    "experimental.return_bound": ("none", "it raised the critic target to the demos' "
+                                  "discounted returns and did not help on PickAndPlace"),
 }
 
 
@@ -103,6 +112,11 @@ def regroup_config(cfg: Any, defaults_for: Iterable[str] = ()) -> Any:
         node = tree.get(head)
         if isinstance(node, dict) and leaf in node:
             _put(tree, new, node.pop(leaf))
+    for key, (inert, _) in REMOVED.items():
+        head, _, leaf = key.rpartition(".")
+        node = tree.get(head)
+        if isinstance(node, dict) and node.get(leaf, object()) == inert:
+            del node[leaf]  # what the run did is what the code does now
     for key in defaults_for:
         if key in DEFAULTS and not lookup(tree, key)[0]:
             _put(tree, key, DEFAULTS[key])
@@ -113,10 +127,18 @@ def rename_overrides(overrides: Sequence[str]) -> list[str]:
     """Command-line overrides with every old key name (:data:`ALIASES`) replaced by
     its new one, e.g. ``potential.epochs=50`` → ``potential.fit.epochs=50`` and
     ``+potential.distill=true`` → ``experimental.distill=true`` (the key exists
-    now). Anything else — flags, groups, ``hydra.*`` — is returned unchanged."""
+    now). A removed key (:data:`REMOVED`) set to the value that is now the only
+    behaviour is dropped; set to another, it raises ``ValueError`` with the reason.
+    Anything else — flags, groups, ``hydra.*`` — is returned unchanged."""
     out = []
     for arg in overrides:
         match = _OVERRIDE.match(arg)
+        key = None if match is None else ALIASES.get(match.group(2), match.group(2))
+        if key in REMOVED:
+            inert, why = REMOVED[key]
+            if match.group(1) != "~" and (match.group(3) or "=")[1:] != str(inert):
+                raise ValueError(f"{match.group(2)} was removed: {why}; drop {arg!r}")
+            continue
         if match is None or match.group(2) not in ALIASES:
             out.append(arg)
             continue
@@ -135,5 +157,5 @@ def lookup(cfg: Any, dotted: str) -> tuple[bool, Any]:
     return True, node
 
 
-__all__ = ["ALIASES", "DEFAULTS", "FIT_KEYS", "POTENTIAL_KINDS", "lookup", "regroup_config",
-           "rename_overrides", "setting"]
+__all__ = ["ALIASES", "DEFAULTS", "FIT_KEYS", "POTENTIAL_KINDS", "REMOVED", "lookup",
+           "regroup_config", "rename_overrides", "setting"]

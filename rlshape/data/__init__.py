@@ -16,7 +16,6 @@ from rlshape.data.datasets import (
 )
 from rlshape.data.nstep import TerminalAwareMultiStep, one_step
 from rlshape.data.replay import ShapingReplay
-from rlshape.data.returns import RETURN_BOUND_KEY, discounted_returns
 
 __all__ = [
     "save_demos",
@@ -26,8 +25,6 @@ __all__ = [
     "import_minari",
     "TerminalAwareMultiStep",
     "ShapingReplay",
-    "RETURN_BOUND_KEY",
-    "discounted_returns",
     "one_step",
     "make_replay_buffer",
     "make_demo_buffer",

@@ -18,7 +18,6 @@ from rlshape.data.buffers import (
     mix_batches,
 )
 from rlshape.data.nstep import TerminalAwareMultiStep
-from rlshape.data.returns import RETURN_BOUND_KEY, discounted_returns
 from rlshape.data.validation import validate_demos
 
 
@@ -47,11 +46,6 @@ class ShapingReplay:
             transitions is off-policy-correct, so sub-optimal demos do not bias
             the critic; they teach it Q̃ at the demonstrated actions, where Φ is
             highest and the RL buffer (noisy actions) is thinnest.
-        return_floor: ``r_min / (1 − γ)`` to carry a lower bound on Q* in every
-            critic row under :data:`~rlshape.data.returns.RETURN_BOUND_KEY`: a demo
-            transition's discounted return with this worst-case tail
-            (:func:`~rlshape.data.returns.discounted_returns`), the floor itself for
-            RL transitions (no bound). ``None``: no such entry.
 
     Examples:
         A 1-step and a 3-step buffer (eq 4.12) with Φ cached at insertion, and the
@@ -91,7 +85,6 @@ class ShapingReplay:
         potential: TensorDictModuleBase | None = None,
         cache_key: str = "potential",
         demo_critic_fraction: float = 0.0,
-        return_floor: float | None = None,
         device: torch.device | str = "cpu",
     ) -> None:
         if nstep < 1:
@@ -126,7 +119,6 @@ class ShapingReplay:
         )
         self.potential = potential
         self.cache_key = cache_key
-        self.return_floor = return_floor
         self.demo_transitions = None
         if demo_critic_batch > 0:
             if demos is None:
@@ -140,9 +132,6 @@ class ShapingReplay:
                                  "demo_critic_fraction=0, td3.demo_critic_fraction=0 or "
                                  "sac.demo_critic_fraction=0 in the recipes)")
             data = demos.select(*keys).reshape(-1).to(device)
-            if return_floor is not None:  # G_t of the demos: Q* ≥ G_t
-                data.set(RETURN_BOUND_KEY, discounted_returns(
-                    demos.reshape(-1), gamma, tail_value=return_floor).to(device))
             if potential is not None:
                 data = add_potential(potential, data, cache_key)
             self._demo_data, self._demo_critic_batch, self._device = data, demo_critic_batch, device
@@ -188,9 +177,6 @@ class ShapingReplay:
                     "come from this env")
         if self.potential is not None:
             data = add_potential(self.potential, data, self.cache_key)
-        if self.return_floor is not None:  # RL rows: the trivial bound
-            data = data.set(RETURN_BOUND_KEY, torch.full(
-                (*data.shape, 1), float(self.return_floor), device=data.device))
         one_step = data
         if self._bootstrap_cache is not None:
             one_step = data.clone(False).update(self._bootstrap_cache(data))

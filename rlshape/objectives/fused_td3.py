@@ -122,18 +122,6 @@ class FusedTD3:
         critic, _ = self._critic_module()
         return list(critic.in_keys)
 
-    # -- a lower bound on the target (rlshape.data.returns) --------------------------
-    def set_return_bound(self, key: NestedKey | None) -> None:
-        """Raise the critic target to the lower bound on Q_tot that batches carry
-        under ``key`` (e.g. a demo transition's discounted return,
-        :func:`rlshape.data.discounted_returns`): ``y ← max(y, bound)``. A true
-        lower bound on Q* leaves the fixed point unchanged. ``None``: TD3's
-        target. Rows without the entry are left as they are."""
-        if key is not None and self.fused_plan() is None:
-            raise ValueError("a return bound needs the fused TD3 update (fused=True and an "
-                             "MLP actor and critic); this loss runs TorchRL's own code")
-        object.__setattr__(self, "return_bound_key", key)
-
     # -- action proposals (rlshape.models.proposals) ------------------------------
     def set_bootstrap_proposal(self, proposal: Callable[[Tensor], Tensor] | None) -> None:
         """Let ``proposal(s') -> a'`` (e.g. a frozen BC actor,
@@ -222,11 +210,10 @@ class FusedTD3:
     def value_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict]:
         plan = self.fused_plan()
         if plan is None or priority_weight(self, tensordict) is not None:
-            if (self.__dict__.get("bootstrap_proposal") is not None
-                    or self.__dict__.get("return_bound_key") is not None):
-                raise ValueError("a bootstrap proposal or return bound needs the fused TD3 "
-                                 "update, but this batch carries priority weights, which only "
-                                 "TorchRL's code handles")
+            if self.__dict__.get("bootstrap_proposal") is not None:
+                raise ValueError("a bootstrap proposal needs the fused TD3 update, but this "
+                                 "batch carries priority weights, which only TorchRL's code "
+                                 "handles")
             return TD3Loss.value_loss(self, tensordict)
         actor, critic, prefix = plan
         keys = self.tensor_keys
@@ -263,9 +250,6 @@ class FusedTD3:
             current = current + phi
         current = current.squeeze(-1)
         target = self.value_estimator.value_estimate(tensordict).squeeze(-1)
-        bound_key = self.__dict__.get("return_bound_key")
-        if bound_key is not None and (bound := tensordict.get(bound_key, None)) is not None:
-            target = torch.maximum(target, bound.reshape(target.shape).to(target))
         loss = distance_loss(current, target.expand_as(current),
                              loss_function=self.loss_function).sum(0)
         metadata = {"td_error": (current - target).pow(2), "next_state_value": next_value.detach(),

@@ -36,7 +36,7 @@ from rlshape.runtime import apply_threads, seed_everything, select_device
 from rlshape.tasks import make_task
 from rlshape.trainers.checkpoint import CheckpointHook, latest_checkpoint, open_checkpoint
 from rlshape.trainers.hooks import BCPretrainHook, EvaluationHook
-from rlshape.trainers.options import critic_start, use_proposal, use_return_bound
+from rlshape.trainers.options import critic_start, use_proposal
 from rlshape.trainers.parts import (algorithm, is_hybrid, make_loss, make_networks,
                                     make_replay_and_policy, make_stepper)
 from rlshape.trainers.potential_part import fit_potential_from_config, schedule_from_config
@@ -226,5 +226,4 @@ def _build(cfg: Any, run_dir: Path, config: dict, exp_name: str | None,
                             f"seed {cfg.seed}")
 
 
-__all__ = ["ShapingRun", "critic_start", "make_shaping_trainer", "use_proposal",
-           "use_return_bound"]
+__all__ = ["ShapingRun", "critic_start", "make_shaping_trainer", "use_proposal"]

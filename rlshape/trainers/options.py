@@ -39,8 +39,7 @@ takes over (``benchmarks/results/pp_anchor``).
 
 An explicit value always wins, so ``td3.proposal=none`` alone gives back the
 thesis's TD3 for every method, and the baselines (TD3, TD3+BC-init, TD3+BC(λ),
-Q-filter) never get the reference. ``experimental.return_bound=auto`` (off by default) raises
-the critic target to the demos' discounted returns on the same runs.
+Q-filter) never get the reference.
 """
 from __future__ import annotations
 
@@ -127,16 +126,6 @@ def bc_anchor_end(cfg: Any) -> int:
     return int(value or setting(cfg, "td3.proposal_until") or cfg.env.total_frames)
 
 
-def use_return_bound(cfg: Any) -> bool:
-    """Whether the TD3 critic target is raised to the demos' discounted returns
-    (:mod:`rlshape.data.returns`): ``experimental.return_bound=demos``, or ``auto`` on a
-    shaped, BC-initialised run; needs demo transitions in the critic batches."""
-    if "td3" not in cfg or not cfg.td3.get("demo_critic_fraction"):
-        return False
-    choice = setting(cfg, "experimental.return_bound")
-    return shaped_from_bc(cfg) if choice == "auto" else choice == "demos"
-
-
 def critic_start(cfg: Any, section: Any) -> float | None:
     """The critic's initial output (``critic_init``): ``−1/(1−γ)`` for
     ``pessimistic`` (``auto``: with the reference proposal), else ``None``."""
@@ -166,4 +155,4 @@ def target_update_mode(cfg: Any, section: Any) -> str:
 __all__ = ["REFERENCE_ACTOR_LR", "THESIS_ACTOR_LR", "actor_learning_rate", "algorithm",
            "bc_anchor_end", "bc_anchor_weight", "critic_layer_norm", "critic_start",
            "observation_smoothing", "shaped_from_bc", "target_update_mode", "task_stabilisers",
-           "use_proposal", "use_return_bound"]
+           "use_proposal"]

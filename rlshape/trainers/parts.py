@@ -22,9 +22,9 @@ import torch
 from torchrl.objectives import SACLoss, TD3Loss
 
 from rlshape.config import setting
-from rlshape.data import RETURN_BOUND_KEY, ShapingReplay
+from rlshape.data import ShapingReplay
 from rlshape.models import (make_critic, make_exploration_policy, make_sac_actor, make_td3_actor,
-                            observation_stats, pessimistic_value)
+                            observation_stats)
 from rlshape.objectives import (FusedSACLoss, FusedTD3Loss, PotentialShapingLoss,
                                 bc_anchored_actor_loss, td3_bc_actor_loss)
 from rlshape.models.proposals import ProposalPolicy, ReferenceProposal
@@ -32,7 +32,7 @@ from rlshape.optim import SoftUpdate, make_adam
 from rlshape.schedules import LinearDecaySchedule
 from rlshape.trainers.options import (actor_learning_rate, algorithm, bc_anchor_end,
                                       bc_anchor_weight, critic_layer_norm, critic_start,
-                                      target_update_mode, use_proposal, use_return_bound)
+                                      target_update_mode, use_proposal)
 from rlshape.trainers.steppers import ShapingSACStepper, ShapingTD3Stepper
 
 __all__ = ["algorithm", "is_hybrid", "Networks", "LossParts", "ReplayParts", "make_networks",
@@ -143,17 +143,13 @@ def make_replay_and_policy(cfg: Any, loss: Any, actor: Any, potential: Any, demo
         return ReplayParts(replay, acting, reference, acting)
     actor_demos = potential is not None or is_hybrid(cfg)  # demo states in the actor update
     critic_demos = actor_demos or cfg.bc.epochs > 0
-    bounded = use_return_bound(cfg)
     replay = ShapingReplay(
         section.buffer_size, section.batch_size, gamma=section.gamma, nstep=section.nstep,
         nstep_capacity=section.nstep_buffer_size,
         demos=demos if actor_demos or critic_demos else None,
         demo_batch_size=section.demo_batch_size if actor_demos else 0, potential=potential,
         demo_critic_fraction=section.demo_critic_fraction if critic_demos else 0.0,
-        return_floor=pessimistic_value(section.gamma) if bounded else None,
         device=device)
-    if bounded:  # y ← max(y, G_t of the demos), a lower bound on Q*
-        loss.set_return_bound(RETURN_BOUND_KEY)
     acting, reference = _proposal(cfg, section, loss, actor)
     policy = make_exploration_policy(acting, action_spec, noise_std=section.exploration_noise,
                                      random_prob=section.random_action_prob, device=device)
