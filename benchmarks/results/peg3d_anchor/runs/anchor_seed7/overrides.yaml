@@ -1,0 +1,9 @@
+- env=peg3d
+- demos.quality=suboptimal
+- checkpoint.every=40000
+- seed=7
+- td3.bc_anchor=100
+- td3.bc_anchor_until=20000
+- experimental.critic_layer_norm=true
+- potential.fit.observation_smoothing=0.5
+- progress=false
