@@ -76,7 +76,10 @@ def test_weight_falls_linearly_to_zero_at_the_window_end_and_the_recipe_uses_it(
     (["env=fetch-pick-place", "td3.demo_batch_size=0"], 0.0, None),  # and demo states
     (["env=fetch-pick-place", "td3.bc_anchor_until=null"], 100.0, 120000),  # proposal_until
     (["env=fetch-pick-place", "td3.bc_anchor=7", "td3.bc_anchor_until=900"], 7.0, 900),
-    (["env=peg3d"], 0.0, None), ([], 0.0, None),  # no task default: off
+    (["env=peg3d"], 100.0, 8000),  # PegInsertion: a shorter anchor
+    (["env=peg3d", "method=shaping_gan"], 100.0, 8000),  # for GAN shaping too
+    (["env=peg3d", "method=td3"], 0.0, None),
+    ([], 0.0, None),  # no task default: off
     (["experimental.bc_anchor=5", "experimental.bc_anchor_until=300"], 5.0, 300),  # old names
 ])
 def test_auto_is_the_tasks_anchor_on_shaped_runs_with_the_reference(overrides, weight, end):
@@ -115,6 +118,28 @@ def test_a_checkpoint_from_before_the_key_resumes_where_auto_leaves_the_anchor_o
             check_resume_config(tmp_path, current)
         (tmp_path / RUN_CONFIG).write_text(json.dumps(current))
         check_resume_config(tmp_path, current)  # a run with today's config resumes
+
+
+def test_a_peginsertion_checkpoint_from_before_its_task_default_resumes_with_the_anchor_off(
+        tmp_path):
+    """A PegInsertion run recorded before the task set ``env.bc_anchor`` (and the pair that
+    rides on it) ran without the anchor: today's default refuses to resume it, with the key
+    named, and ``env.bc_anchor=null`` (the override the docs give) resumes it."""
+    from omegaconf import OmegaConf
+
+    from test_trainers import compose
+
+    from rlshape.trainers.run_folder import RUN_CONFIG, RunFolderError, check_resume_config
+
+    current = OmegaConf.to_container(compose("env=peg3d"), resolve=True)
+    old = json.loads(json.dumps(current))
+    for key in ("bc_anchor", "bc_anchor_until", "critic_layer_norm", "observation_smoothing"):
+        old["env"].pop(key)
+    (tmp_path / RUN_CONFIG).write_text(json.dumps(old))
+    with pytest.raises(RunFolderError, match="td3.bc_anchor: 0.0 in the checkpoint, 100.0"):
+        check_resume_config(tmp_path, current)
+    before = OmegaConf.to_container(compose("env=peg3d", "env.bc_anchor=null"), resolve=True)
+    check_resume_config(tmp_path, before)
 
 
 @pytest.mark.parametrize("override, message", [

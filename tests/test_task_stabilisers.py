@@ -31,7 +31,9 @@ from rlshape.trainers.options import critic_layer_norm, observation_smoothing
     (["env=fetch-pick-place", "experimental.critic_layer_norm=false"], False, 0.5),  # explicit wins
     (["env=fetch-pick-place", "potential.fit.observation_smoothing=0.2"], True, 0.2),
     (["env=fetch-pick-place", "env.observation_smoothing=null"], True, None),
-    (["env=peg3d"], False, None), ([], False, None),  # no task default
+    (["env=peg3d"], True, 0.5),  # the same pair on PegInsertion
+    (["env=peg3d", "method=shaping_gan"], False, None),
+    ([], False, None),  # no task default
     (["experimental.critic_layer_norm=true"], True, None),
     (["td3.critic_layer_norm=true"], True, None),  # the old name
 ])

@@ -45,7 +45,7 @@ potential:
     grad_penalty: null   # η (eq 3.30 / 3.33)
     val_fraction: null   # held-out share of the demos for early stopping (default 0: fit on all, Algorithm 2)
     action_smoothing: null # std of the noise on demo actions in the NF fit; null = td3.exploration_noise, so Φ slopes out to the exploration noise (GAN: 0)
-    observation_smoothing: null  # std (in demo stds) of the noise on demo states in the fit; null: the task's env.observation_smoothing on anchored flow-shaped runs (PickAndPlace: 0.5), else the potential's default (NF 0.1, GAN 0)
+    observation_smoothing: null  # std (in demo stds) of the noise on demo states in the fit; null: the task's env.observation_smoothing on anchored flow-shaped runs (PickAndPlace, PegInsertion: 0.5), else the potential's default (NF 0.1, GAN 0)
     action_std_floor: null # floor on the demo action std in Φ's input normaliser (default 0.1); 1.0 = raw action units
     offset_margin: null  # NF: log b = median demo log p − this (nats; default 8)
 
@@ -59,7 +59,7 @@ experimental:            # measured options not in the thesis, off by default ex
   compute_dtype: null    # bfloat16: the frozen Φ's matmuls in bf16 (fast on CPUs with AMX and on GPUs; Φ within ~1e-2); null = fp32
   distill: false         # true: the fitted Φ is replaced by a small MLP regressed on it (rlshape.potentials.DistilledPotential)
   critic_warmup: 0       # critic-only updates before the actor starts learning
-  critic_layer_norm: auto # LayerNorm in the critic's hidden layers (RLPD); auto: the task's env.critic_layer_norm on anchored flow-shaped runs (PickAndPlace: true, with env.observation_smoothing), else false
+  critic_layer_norm: auto # LayerNorm in the critic's hidden layers (RLPD); auto: the task's env.critic_layer_norm on anchored flow-shaped runs (PickAndPlace, PegInsertion: true, with env.observation_smoothing), else false
 
 bc:
   epochs: 2000           # BC pre-training of the actor (§4.4.3, Appendix A: 2000); 0 disables it
@@ -85,8 +85,8 @@ td3:
   proposal: auto         # bc: a frozen copy of the BC actor proposes an action beside π's, in acting and in the bootstrap target, and the critic picks the better by Q̃+k·Φ (IBRL, Hu et al. 2023; not in the thesis); none: the thesis's TD3 (with the auto keys above: Appendix A); auto: bc for shaped methods with BC-init
   proposal_rule: confident # confident: π acts where min_i Q_tot,i(s,π(s)) > max_i Q_tot,i(s,π_ref(s)) (the twin critics agree it is better); greedy: IBRL's larger min_i Q_tot,i; turns: no per-state choice, whole collector batches (episodes, in the presets) are acted by π_ref and by π in turn and π alone is evaluated (benchmarks/results/mw_hammer_early)
   proposal_until: 120000 # env steps after which the reference stops competing and π acts (and is evaluated) alone; the bootstrap target keeps the proposal; null: never (not in the thesis). 120000 = 3/4 of the robot tasks' 160k (benchmarks/results/robot_handover); runs of 120k steps or fewer never hand over
-  bc_anchor: auto        # w₀ of a BC term w_t·‖π(s_d) − a_d‖² added to the shaped actor objective (eq 4.7), w_t falling linearly to 0 at bc_anchor_until (not in the thesis); auto: the task's env.bc_anchor (PickAndPlace: 100) on shaped, BC-initialised runs with the reference, else off; null = off
-  bc_anchor_until: auto  # env step where w_t reaches 0; auto: the task's env.bc_anchor_until (PickAndPlace: 20000); null = td3.proposal_until, else env.total_frames
+  bc_anchor: auto        # w₀ of a BC term w_t·‖π(s_d) − a_d‖² added to the shaped actor objective (eq 4.7), w_t falling linearly to 0 at bc_anchor_until (not in the thesis); auto: the task's env.bc_anchor (PickAndPlace, PegInsertion: 100) on shaped, BC-initialised runs with the reference, else off; null = off
+  bc_anchor_until: auto  # env step where w_t reaches 0; auto: the task's env.bc_anchor_until (PickAndPlace: 20000, PegInsertion: 8000); null = td3.proposal_until, else env.total_frames
   policy_noise: 0.2
   noise_clip: 0.5
   exploration_noise: 0.2 # Gaussian noise std, fraction of max action

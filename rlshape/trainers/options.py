@@ -21,21 +21,24 @@ anchored run with a flow potential, ``experimental.critic_layer_norm=auto`` take
 task's ``env.critic_layer_norm`` and an unset ``potential.fit.observation_smoothing``
 the task's ``env.observation_smoothing``. They were measured as a pair on Fetch
 PickAndPlace (LayerNorm critic, Φ fitted on demo states smoothed by 0.5 demo stds):
-over twelve seeds the lowest evaluation in the first 32k env steps rose from 0.63 to
-0.83 on average, while neither alone moved it (0.65, 0.66). At 160k all twelve seeds
-ended at success 1.0 (ten before) and the mean final return rose from −7.0 to −6.0,
-though evaluations below 0.9 after 40k were more frequent (1.75 per run against 1.08;
-``benchmarks/results/pp_anchor``).
+over twelve seeds at 160k the lowest evaluation in the first 40k env steps rose from
+0.63 to 0.80 on average, all twelve seeds ended at success 1.0 (ten before) and the
+mean final return rose from −7.0 to −6.2, though evaluations below 0.9 after 40k were
+a little more frequent (1.25 per run against 1.08; ``benchmarks/results/pp_anchor``).
+PegInsertion sets the same pair (``benchmarks/results/peg3d_anchor``).
 
 The BC anchor (``td3.bc_anchor``, :func:`bc_anchor_weight`) adds ``w_t·‖π(s_d) − a_d‖²``
 to the shaped actor objective, with ``w_t`` falling linearly from ``w₀`` to 0 at
 ``td3.bc_anchor_until`` env steps. It is a per-task default: a task's env config sets
-``bc_anchor`` / ``bc_anchor_until`` where it was measured to help, which so far is Fetch
-PickAndPlace (100, to 20000 env steps). There the shaped actor left the demonstrated
-actions within the first 400 updates and the run fell from the BC actor's success to
-0.0–0.3 at 8k env steps on every seed measured; with the anchor π stays at the
-demonstrated actions while the critic learns from the reference's data, then RL
-takes over (``benchmarks/results/pp_anchor``).
+``bc_anchor`` / ``bc_anchor_until`` where it was measured to help: Fetch PickAndPlace
+(100, to 20000 env steps) and PegInsertion (100, to 8000). On PickAndPlace the shaped
+actor left the demonstrated actions within the first 400 updates and the run fell from
+the BC actor's success to 0.0–0.3 at 8k env steps on every seed measured; with the
+anchor π stays at the demonstrated actions while the critic learns from the reference's
+data, then RL takes over (``benchmarks/results/pp_anchor``). On PegInsertion the
+default fell to 0.0–0.4 in its first 16k steps on about half the seeds; a shorter
+anchor suits it because held to 20k the return stays at the BC actor's until 20k
+(``benchmarks/results/peg3d_anchor``).
 
 An explicit value always wins, so ``td3.proposal=none`` alone gives back the
 thesis's TD3 for every method, and the baselines (TD3, TD3+BC-init, TD3+BC(λ),

@@ -14,3 +14,9 @@ nstep: 1                 # n-step return not used on short-horizon tasks
 eval_every: 4000         # env steps between evaluations
 eval_episodes: 10
 demo_episodes: 50
+bc_anchor: 100           # td3.bc_anchor=auto on this task: a BC term on the shaped actor, its weight falling
+bc_anchor_until: 8000    # linearly from 100 to 0 at 8k env steps; without it 4 of 8 seeds fell from the BC
+                         # actor's 1.0 to 0.0-0.4 at 4-8k; held to 20k (PickAndPlace's) the return stayed at
+                         # BC's to 20k (benchmarks/results/peg3d_anchor)
+critic_layer_norm: true  # experimental.critic_layer_norm=auto on anchored flow-shaped runs, together with
+observation_smoothing: 0.5 # Φ fitted on demo states smoothed by 0.5 demo stds (PickAndPlace's pair)

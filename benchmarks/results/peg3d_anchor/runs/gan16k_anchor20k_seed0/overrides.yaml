@@ -1,0 +1,9 @@
+- env=peg3d
+- demos.quality=suboptimal
+- progress=false
+- seed=0
+- method=shaping_gan_ref
+- env.total_frames=16000
+- env.eval_every=2000
+- td3.bc_anchor=100
+- td3.bc_anchor_until=20000

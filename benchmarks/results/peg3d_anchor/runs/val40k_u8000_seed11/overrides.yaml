@@ -1,0 +1,9 @@
+- env=peg3d
+- demos.quality=suboptimal
+- progress=false
+- env.total_frames=40000
+- seed=11
+- td3.bc_anchor=100
+- td3.bc_anchor_until=8000
+- experimental.critic_layer_norm=true
+- potential.fit.observation_smoothing=0.5
