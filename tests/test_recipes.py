@@ -225,12 +225,13 @@ def test_bc_lambda_with_a_potential_warns(tmp_path):
 @pytest.mark.slow
 def test_gan_reference_preset_improves_on_bc_on_peginsertion(tmp_path):
     """``method=shaping_gan_ref`` on PegInsertion (sub-optimal demos, seed 0, the
-    preset's 10 envs per step) keeps the task from 8k env steps and ends well above BC.
-    Measured (the same config): success 1.0 0.1 0.6 0.7 at 0–6k, then 1.0 at every
-    evaluation from 8k to 16k, returns −12.0, −18.2, −20.9, −12.4, −10.9 at 8k–16k; BC
-    −18.0 (255 s beside the CI run). With one env per step it was 1.0 0.0 0.4 0.5, then
-    1.0 from 8k, −10, −15, −21, −9.1, −8.0; BC −19.7. The plain shaped recipe (thesis
-    TD3) is at 0.0 from 4k on this task."""
+    preset's 10 envs per step, the task's BC anchor to 8k env steps) keeps the task and
+    ends well above BC. Measured (this test, 166 s beside two other runs): success 1.0
+    at every evaluation 0–16k, returns −18.0 (BC), −18.1, −18.2, −17.9, −17.5, −18.1,
+    −17.9, −9.3, −8.6 at 0, 2k, …, 16k. Before the task had the anchor the same command
+    gave 1.0 0.1 0.6 0.7 at 0–6k, then 1.0 from 8k, ending at −10.9; with the anchor to
+    20k it stays at −18.1 at 16k and fails the return check. The plain shaped recipe
+    (thesis TD3) is at 0.0 from 4k on this task."""
     pytest.importorskip("mujoco")
     summary = run_recipe("td3_shaping.py", tmp_path, "env=peg3d", "demos.quality=suboptimal",
                          "seed=0", "method=shaping_gan_ref", "env.total_frames=16000",
