@@ -1,0 +1,5 @@
+- env=peg3d
+- demos.quality=suboptimal
+- progress=false
+- checkpoint.every=40000
+- seed=8

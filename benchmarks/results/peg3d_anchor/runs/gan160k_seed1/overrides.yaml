@@ -1,0 +1,6 @@
+- env=peg3d
+- demos.quality=suboptimal
+- progress=false
+- checkpoint.every=40000
+- seed=1
+- method=shaping_gan_ref
