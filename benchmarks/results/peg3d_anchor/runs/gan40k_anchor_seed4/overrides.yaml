@@ -1,0 +1,6 @@
+- env=peg3d
+- demos.quality=suboptimal
+- progress=false
+- env.total_frames=40000
+- method=shaping_gan_ref
+- seed=4

@@ -1,0 +1,7 @@
+- env=peg3d
+- demos.quality=suboptimal
+- progress=false
+- env.total_frames=40000
+- method=shaping_gan_ref
+- seed=2
+- env.bc_anchor=null
