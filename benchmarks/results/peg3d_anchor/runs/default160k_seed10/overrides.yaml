@@ -1,0 +1,5 @@
+- env=peg3d
+- demos.quality=suboptimal
+- progress=false
+- seed=10
+- checkpoint.every=40000
