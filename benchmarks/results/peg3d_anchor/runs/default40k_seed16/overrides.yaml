@@ -1,0 +1,5 @@
+- env=peg3d
+- demos.quality=suboptimal
+- progress=false
+- env.total_frames=40000
+- seed=16
