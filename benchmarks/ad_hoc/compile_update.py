@@ -7,9 +7,12 @@ It builds the recipe's run as ``update_parts.py`` does (``run_profile.compose``:
 PickAndPlace's defaults, sub-optimal demos), trains it for ``--steps`` env steps so that
 its replay holds transitions, then times ``loss.value_loss(batch)`` plus its backward
 pass on the same replay batches, eager and with the loss compiled by inductor
-(``torch.compile``), interleaved over ``--rounds`` rounds. It prints dynamo's graph and
-graph-break counts with the first break reasons, the compile time and the medians. Timing
-only: nothing of the run is changed, and no optimiser steps.
+(``torch.compile``), interleaved over ``--rounds`` rounds. Then it times whole updates
+as the stepper runs them (value step, Adam, and every ``policy_delay`` updates the actor
+step, Adam and the target update) eager, with the value loss compiled, and with the actor
+objective compiled too. It prints dynamo's graph and graph-break counts with the first
+break reasons, the compile time and the medians. Timing only: the run's own settings are
+unchanged (its parameters do move with the timed updates).
 """
 from __future__ import annotations
 
@@ -83,6 +86,43 @@ def main(argv: list[str] | None = None) -> None:
     print(f"value loss + backward: eager median {statistics.median(eager_ms):.2f} ms "
           f"{[round(t, 2) for t in eager_ms]}, compiled median {statistics.median(compiled_ms):.2f} ms "
           f"{[round(t, 2) for t in compiled_ms]}; compile {compile_s:.1f} s")
+
+    stepper = run.trainer.optimization_stepper
+    optim, delay = stepper.optimizers, int(stepper.policy_delay)
+
+    def actor(states):
+        return stepper.actor_objective(states)[0]
+
+    compiled_actor = torch.compile(actor)
+
+    def update(value_fn, actor_fn, batch, i: int) -> None:
+        optim["qvalue"].zero_grad()
+        value_fn(batch).backward()
+        optim["qvalue"].step()
+        if i % delay == 0:
+            optim["actor"].zero_grad()
+            actor_fn(stepper.actor_states(batch)).backward()
+            optim["actor"].step()
+            if stepper.target_updater is not None:
+                stepper.target_updater.step()
+
+    def ms_per_update(value_fn, actor_fn) -> float:
+        start = time.perf_counter()
+        for i, batch in enumerate(batches):
+            update(value_fn, actor_fn, batch, i)
+        return (time.perf_counter() - start) / len(batches) * 1e3
+
+    for i, batch in enumerate(batches[:2 * delay]):  # compile the actor step
+        update(compiled, compiled_actor, batch, i)
+    variants = {"eager": (value, actor), "value compiled": (compiled, actor),
+                "value and actor compiled": (compiled, compiled_actor)}
+    times: dict[str, list[float]] = {k: [] for k in variants}
+    for _ in range(args.rounds):
+        for name, fns in variants.items():
+            times[name].append(ms_per_update(*fns))
+    print("whole update: " + "; ".join(
+        f"{name} median {statistics.median(t):.2f} ms {[round(x, 2) for x in t]}"
+        for name, t in times.items()))
 
 
 if __name__ == "__main__":
