@@ -19,6 +19,27 @@ import time
 import torch
 
 
+def ms_per_call(fn, inputs: list, warm: int) -> float:
+    """Milliseconds per ``fn(i, inputs[i])`` over ``inputs``, after ``warm`` untimed calls."""
+    for i, item in enumerate(inputs[:warm]):
+        fn(i, item)
+    start = time.perf_counter()
+    for i, item in enumerate(inputs):
+        fn(i, item)
+    return (time.perf_counter() - start) / len(inputs) * 1e3
+
+
+def interleaved(timers: dict, rounds: int) -> str:
+    """Each of ``timers`` (name → a function returning ms) once per round, in turn, for
+    ``rounds`` rounds; their medians and rounds as one line."""
+    times: dict[str, list[float]] = {name: [] for name in timers}
+    for _ in range(rounds):
+        for name, timer in timers.items():
+            times[name].append(timer())
+    return "; ".join(f"{name} median {statistics.median(t):.2f} ms {[round(x, 2) for x in t]}"
+                     for name, t in times.items())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--no-layer-norm", action="store_true", help="plain Linear → ReLU layers")
@@ -48,13 +69,8 @@ def main() -> None:
         q = torch.baddbmm(biases[3], h, weights[3])
         return torch.autograd.grad(((q - y) ** 2).mean(), params)
 
-    def ms_per_call(f) -> float:
-        for _ in range(20):
-            f(x, y)
-        start = time.perf_counter()
-        for _ in range(args.calls):
-            f(x, y)
-        return (time.perf_counter() - start) / args.calls * 1e3
+    def ms(f) -> float:
+        return ms_per_call(lambda i, xy: f(*xy), [(x, y)] * args.calls, warm=20)
 
     start = time.perf_counter()
     compiled = torch.compile(step)
@@ -62,13 +78,8 @@ def main() -> None:
     compile_s = time.perf_counter() - start
     diff = max(float((a - b).abs().max() / (a.abs().max() + 1e-12))
                for a, b in zip(step(x, y), compiled(x, y)))
-    eager_ms, compiled_ms = [], []
-    for _ in range(args.rounds):
-        eager_ms.append(ms_per_call(step))
-        compiled_ms.append(ms_per_call(compiled))
-    print(f"threads {torch.get_num_threads()}, layer norm {layer_norm}: eager median "
-          f"{statistics.median(eager_ms):.2f} ms {[round(t, 2) for t in eager_ms]}, compiled median "
-          f"{statistics.median(compiled_ms):.2f} ms {[round(t, 2) for t in compiled_ms]}, compile "
+    line = interleaved({"eager": lambda: ms(step), "compiled": lambda: ms(compiled)}, args.rounds)
+    print(f"threads {torch.get_num_threads()}, layer norm {layer_norm}: {line}; compile "
           f"{compile_s:.1f} s, largest relative gradient difference {diff:.1e}")
 
 

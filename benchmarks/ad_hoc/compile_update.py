@@ -16,10 +16,7 @@ unchanged (its parameters do move with the timed updates).
 """
 from __future__ import annotations
 
-import argparse
-import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -29,23 +26,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import run_profile  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from compile_critic import interleaved, ms_per_call  # noqa: E402
+from update_parts import run_arguments, trained_run  # noqa: E402
+
 
 def main(argv: list[str] | None = None) -> None:
     argv, extra = run_profile.split_overrides(argv)
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--env", default="fetch-pick-place")
-    parser.add_argument("--steps", type=int, default=800, help="env steps trained first")
+    parser = run_arguments(__doc__)
     parser.add_argument("--batches", type=int, default=60, help="replay batches per round")
-    parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
     import torch._dynamo as dynamo
 
-    from rlshape.trainers import make_shaping_trainer
-
-    cfg = run_profile.compose(args.env, args.steps, ["demos.quality=suboptimal", *extra])
-    run = make_shaping_trainer(cfg, tempfile.mkdtemp(prefix="compile_update_"))
-    run.train()
+    _, run = trained_run(args.env, args.steps, extra, "compile_update_")
     loss = run.trainer.optimization_stepper.loss
     batches = [run.replay.sample_critic() for _ in range(args.batches)]
 
@@ -61,31 +55,22 @@ def main(argv: list[str] | None = None) -> None:
     compiled = torch.compile(value)
 
     def step(fn):
-        def run_step(batch):
+        def run_step(i, batch):
             fn(batch).backward()
         return run_step
 
     eager_step, compiled_step = step(value), step(compiled)
     start = time.perf_counter()
-    compiled_step(batches[0])
-    compiled_step(batches[1])
+    compiled_step(0, batches[0])
+    compiled_step(1, batches[1])
     compile_s = time.perf_counter() - start
 
-    def ms_per_batch(fn) -> float:
-        for batch in batches[:5]:
-            fn(batch)
-        start = time.perf_counter()
-        for batch in batches:
-            fn(batch)
-        return (time.perf_counter() - start) / len(batches) * 1e3
+    def ms_per_batch(fn, warm: int = 5) -> float:
+        return ms_per_call(fn, batches, warm)
 
-    eager_ms, compiled_ms = [], []
-    for _ in range(args.rounds):
-        eager_ms.append(ms_per_batch(eager_step))
-        compiled_ms.append(ms_per_batch(compiled_step))
-    print(f"value loss + backward: eager median {statistics.median(eager_ms):.2f} ms "
-          f"{[round(t, 2) for t in eager_ms]}, compiled median {statistics.median(compiled_ms):.2f} ms "
-          f"{[round(t, 2) for t in compiled_ms]}; compile {compile_s:.1f} s")
+    line = interleaved({"eager": lambda: ms_per_batch(eager_step),
+                        "compiled": lambda: ms_per_batch(compiled_step)}, args.rounds)
+    print(f"value loss + backward: {line}; compile {compile_s:.1f} s")
 
     stepper = run.trainer.optimization_stepper
     optim, delay = stepper.optimizers, int(stepper.policy_delay)
@@ -106,23 +91,13 @@ def main(argv: list[str] | None = None) -> None:
             if stepper.target_updater is not None:
                 stepper.target_updater.step()
 
-    def ms_per_update(value_fn, actor_fn) -> float:
-        start = time.perf_counter()
-        for i, batch in enumerate(batches):
-            update(value_fn, actor_fn, batch, i)
-        return (time.perf_counter() - start) / len(batches) * 1e3
-
     for i, batch in enumerate(batches[:2 * delay]):  # compile the actor step
         update(compiled, compiled_actor, batch, i)
     variants = {"eager": (value, actor), "value compiled": (compiled, actor),
                 "value and actor compiled": (compiled, compiled_actor)}
-    times: dict[str, list[float]] = {k: [] for k in variants}
-    for _ in range(args.rounds):
-        for name, fns in variants.items():
-            times[name].append(ms_per_update(*fns))
-    print("whole update: " + "; ".join(
-        f"{name} median {statistics.median(t):.2f} ms {[round(x, 2) for x in t]}"
-        for name, t in times.items()))
+    print("whole update: " + interleaved(
+        {name: lambda f=fns: ms_per_batch(lambda i, b: update(*f, b, i), warm=0)
+         for name, fns in variants.items()}, args.rounds))
 
 
 if __name__ == "__main__":

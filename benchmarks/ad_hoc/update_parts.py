@@ -121,22 +121,36 @@ class Update:
             self._phase("target update", st.target_updater.step, count)
 
 
-def main(argv: list[str] | None = None) -> dict:
-    argv, extra = run_profile.split_overrides(argv)
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def run_arguments(doc: str) -> argparse.ArgumentParser:
+    """The options every update probe takes: the task and the env steps trained first."""
+    parser = argparse.ArgumentParser(description=doc.split("\n")[0])
     parser.add_argument("--env", default="fetch-pick-place")
     parser.add_argument("--steps", type=int, default=800, help="env steps trained first")
-    parser.add_argument("--updates", type=int, default=100, help="updates per round")
     parser.add_argument("--rounds", type=int, default=5)
-    parser.add_argument("--out", required=True)
-    parser.add_argument("--name", default="update_parts")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def trained_run(env: str, steps: int, extra: list[str], prefix: str):
+    """``(cfg, run)``: the recipe's run of ``env`` (its defaults, sub-optimal demos, the
+    ``extra`` overrides) trained for ``steps`` env steps in a scratch folder, one torch
+    thread."""
     torch.set_num_threads(1)
     from rlshape.trainers import make_shaping_trainer
 
-    cfg = run_profile.compose(args.env, args.steps, ["demos.quality=suboptimal", *extra])
-    run = make_shaping_trainer(cfg, tempfile.mkdtemp(prefix="update_parts_"))
+    cfg = run_profile.compose(env, steps, ["demos.quality=suboptimal", *extra])
+    run = make_shaping_trainer(cfg, tempfile.mkdtemp(prefix=prefix))
     run.train()
+    return cfg, run
+
+
+def main(argv: list[str] | None = None) -> dict:
+    argv, extra = run_profile.split_overrides(argv)
+    parser = run_arguments(__doc__)
+    parser.add_argument("--updates", type=int, default=100, help="updates per round")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--name", default="update_parts")
+    args = parser.parse_args(argv)
+    cfg, run = trained_run(args.env, args.steps, extra, "update_parts_")
     update = Update(run)
     batches = [run.replay.sample_critic() for _ in range(args.updates)]
     operands = run_profile.layer_operands(int(max(cfg.td3.hidden)), int(cfg.td3.batch_size))
