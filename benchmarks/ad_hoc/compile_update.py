@@ -8,9 +8,9 @@ PickAndPlace's defaults, sub-optimal demos), trains it for ``--steps`` env steps
 its replay holds transitions, then times ``loss.value_loss(batch)`` plus its backward
 pass on the same replay batches, eager and with the loss compiled by inductor
 (``torch.compile``), interleaved over ``--rounds`` rounds. Then it times whole updates
-as the stepper runs them (value step, Adam, and every ``policy_delay`` updates the actor
-step, Adam and the target update) eager, with the value loss compiled, and with the actor
-objective compiled too. It prints dynamo's graph and graph-break counts with the first
+through the stepper's own ``step`` (value step, Adam, and every ``policy_delay``
+updates the actor step, Adam and the target update) eager, with the value loss compiled,
+and with the actor objective compiled too. It prints dynamo's graph and graph-break counts with the first
 break reasons, the compile time and the medians. Timing only: the run's own settings are
 unchanged (its parameters do move with the timed updates).
 """
@@ -19,6 +19,7 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import torch
 
@@ -72,32 +73,32 @@ def main(argv: list[str] | None = None) -> None:
                         "compiled": lambda: ms_per_batch(compiled_step)}, args.rounds)
     print(f"value loss + backward: {line}; compile {compile_s:.1f} s")
 
+    # whole updates through the stepper's own step, with its loss's value_loss and its
+    # actor objective swapped for compiled versions (the stepper reads nothing else of them)
     stepper = run.trainer.optimization_stepper
-    optim, delay = stepper.optimizers, int(stepper.policy_delay)
+    eager_loss, eager_actor = stepper.loss, stepper.actor_objective
+    compiled_loss = SimpleNamespace(value_loss=lambda batch: (compiled(batch), {}))
+    compiled_actor_loss = torch.compile(lambda states: eager_actor(states)[0])
 
-    def actor(states):
-        return stepper.actor_objective(states)[0]
+    def compiled_actor(states):
+        return compiled_actor_loss(states), {}
 
-    compiled_actor = torch.compile(actor)
+    def updates(loss_part, actor_part):
+        def run_update(i, batch):
+            stepper.loss, stepper.actor_objective = loss_part, actor_part
+            stepper.step(run.trainer, batch)
+        return run_update
 
-    def update(value_fn, actor_fn, batch, i: int) -> None:
-        optim["qvalue"].zero_grad()
-        value_fn(batch).backward()
-        optim["qvalue"].step()
-        if i % delay == 0:
-            optim["actor"].zero_grad()
-            actor_fn(stepper.actor_states(batch)).backward()
-            optim["actor"].step()
-            if stepper.target_updater is not None:
-                stepper.target_updater.step()
-
+    delay = int(stepper.policy_delay)
     for i, batch in enumerate(batches[:2 * delay]):  # compile the actor step
-        update(compiled, compiled_actor, batch, i)
-    variants = {"eager": (value, actor), "value compiled": (compiled, actor),
-                "value and actor compiled": (compiled, compiled_actor)}
+        updates(compiled_loss, compiled_actor)(i, batch)
+    variants = {"eager": updates(eager_loss, eager_actor),
+                "value compiled": updates(compiled_loss, eager_actor),
+                "value and actor compiled": updates(compiled_loss, compiled_actor)}
     print("whole update: " + interleaved(
-        {name: lambda f=fns: ms_per_batch(lambda i, b: update(*f, b, i), warm=0)
-         for name, fns in variants.items()}, args.rounds))
+        {name: lambda fn=fn: ms_per_batch(fn, warm=0) for name, fn in variants.items()},
+        args.rounds))
+    stepper.loss, stepper.actor_objective = eager_loss, eager_actor
 
 
 if __name__ == "__main__":
