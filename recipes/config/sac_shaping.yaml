@@ -58,7 +58,7 @@ bc:
   lr: 1e-3
   val_fraction: 0.0      # held-out demo pairs for early stopping (0: run all epochs, as before)
   patience: 50           # epochs without a better held-out loss before stopping
-  nll_beta: 0.0          # 0: eq 4.14's NLL; β > 0: β-NLL, each dimension's NLL weighted by its detached σ^2β (README: on PickAndPlace the β = 0.5 clone solved 4 of 4 seeds, eq 4.14's 0 of 4; 0.5 is PickAndPlace's per-task default, sac_env/fetch-pick-place.yaml)
+  nll_beta: 0.0          # 0: eq 4.14's NLL; β > 0: β-NLL, each dimension's NLL weighted by its detached σ^2β (docs/results.md: on PickAndPlace the β = 0.5 clone solved 4 of 4 seeds, eq 4.14's 0 of 4; 0.5 is PickAndPlace's per-task default, sac_env/fetch-pick-place.yaml)
 
 sac:
   gamma: ${env.gamma}

@@ -53,7 +53,7 @@ method:                  # the baselines' options (§5.1), set by the method pre
   bc_lambda: null        # λ of TD3+BC(λ), eq 5.1 (with potential.kind=none), e.g. method=td3_bc_1e-4
   q_filter: false        # with bc_lambda: BC only where Q(s,a_demo) > Q(s,π(s))
 
-experimental:            # measured options not in the thesis, off by default except where a task's env config turns them on (README, benchmarks/results)
+experimental:            # measured options not in the thesis, off by default except where a task's env config turns them on (docs/results.md, benchmarks/results)
   negatives: null        # GAN: share of the critic's fakes replaced by random (s, a) pairs, so D peaks at the demos; null = 0 (Algorithm 1)
   floor_margin: null     # GAN: Φ/k floored softly at b − this (a flat region, §5.4); null = no floor (eq 4.2)
   compute_dtype: null    # bfloat16: the frozen Φ's matmuls in bf16 (fast on CPUs with AMX and on GPUs; Φ within ~1e-2); null = fp32
