@@ -1,0 +1,5 @@
+- env=peg3d
+- demos.quality=suboptimal
+- checkpoint.every=40000
+- seed=3
+- progress=false
