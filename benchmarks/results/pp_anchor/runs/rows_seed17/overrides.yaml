@@ -1,0 +1,5 @@
+- env=fetch-pick-place
+- demos.quality=suboptimal
+- checkpoint.every=40000
+- seed=17
+- progress=false
