@@ -245,6 +245,30 @@ def test_gan_reference_preset_improves_on_bc_on_peginsertion(tmp_path):
 
 
 @pytest.mark.slow
+def test_default_recipe_keeps_and_improves_peginsertion(tmp_path):
+    """The default recipe (NF shaping, the BC reference, the task's BC anchor to 8k env
+    steps, LayerNorm critic, smoothed Φ) on PegInsertion with sub-optimal demos, seed 0,
+    16k env steps: the BC actor's success is kept at every evaluation and the return ends
+    well above BC's. Measured (this test's command, 98 s alone): success 1.0 at 0, 4k,
+    …, 16k, returns −17.8 (BC), −17.8, −18.2, −16.3, −7.8, the first 16k of the committed
+    160k run of seed 0 evaluation for evaluation
+    (``benchmarks/results/peg3d_anchor/runs/default160k_seed0``); seeds 1–3 there are at
+    −6.3, −8.1 and −8.3 at 16k. Without the anchor (``env.bc_anchor=null``) about half the
+    seeds fell to 0.0–0.6 in the first 12k steps."""
+    pytest.importorskip("mujoco")
+    summary = run_recipe("td3_shaping.py", tmp_path, "env=peg3d", "demos.quality=suboptimal",
+                         "seed=0", "env.total_frames=16000", timeout=2400)
+    rows = read_metrics(tmp_path)
+    bc_return = float(rows[0]["eval_return"])  # the BC actor, before RL
+    success = [float(r["eval_success"]) for r in rows]
+    assert summary["config"]["td3"]["bc_anchor"] == "auto"
+    assert summary["config"]["env"]["bc_anchor"] == 100
+    assert len(success) == 5 and min(success) >= 0.9, success
+    assert summary["final_eval_return"] > bc_return + 5.0, (summary["final_eval_return"],
+                                                              bc_return)
+
+
+@pytest.mark.slow
 def test_default_recipe_keeps_and_improves_pickandplace(tmp_path):
     """The default recipe (NF shaping, BC actor kept as a reference, 10 envs per step)
     on Fetch PickAndPlace with sub-optimal demos, seed 0, 40k env steps: the policy is
