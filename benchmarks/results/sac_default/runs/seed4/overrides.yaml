@@ -1,0 +1,2 @@
+- seed=4
+- progress=false

@@ -1,0 +1,2 @@
+- seed=5
+- progress=false
