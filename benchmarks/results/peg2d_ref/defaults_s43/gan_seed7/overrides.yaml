@@ -1,0 +1,6 @@
+- env=peg2d
+- demos.quality=suboptimal
+- env.total_frames=40000
+- method=shaping_gan
+- seed=7
+- progress=false

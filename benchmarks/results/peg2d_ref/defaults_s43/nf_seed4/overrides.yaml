@@ -1,0 +1,5 @@
+- env=peg2d
+- demos.quality=suboptimal
+- env.total_frames=40000
+- seed=4
+- progress=false
