@@ -1,0 +1,6 @@
+- env=peg3d
+- demos.quality=suboptimal
+- checkpoint.every=40000
+- method=shaping_gan_ref
+- seed=5
+- progress=false
