@@ -13,8 +13,9 @@ version counters per call). This probe times, interleaved over five rounds, the 
 action as the actor's objective needs, in four forms:
 
 * ``cached``: today's path (stacked weights kept, version check per call);
-* ``rebuilt``: the same evaluation with the stacked weights built anew at every call
-  (no cache);
+* ``rebuilt``: the same evaluation with the stacked tensors built anew at every call
+  (no cache; only the tensor work: the structural checks and zuko's slope constant,
+  which a cache-free design would read once, are done once here);
 * ``member_wise``: each member evaluated from its own weights (``F.linear`` on the
   masked weights, the same MAF arithmetic), no stacking and no cache;
 * ``zuko``: each member through zuko's own ``flow().log_prob`` (the unfused path).
@@ -37,11 +38,35 @@ from rlshape.envs import expert_demos
 from rlshape.potentials import EnsemblePotential, FlowPotential
 from rlshape.potentials.flow import _zuko_slope
 from rlshape.potentials.fused import FusedPotential, fused_raw
+from rlshape.potentials.stacked import run_frozen_layers, stack_frozen_layers
+
+#: zuko's MonotonicAffineTransform slope, read once (it is a signature default)
+INV_LOG_SLOPE = 1 / abs(math.log(_zuko_slope()))
+
+
+def stacked_form(members: list[FlowPotential]) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """``(loc, 1/scale, form)``: what :class:`FusedPotential` keeps, built from the
+    members' tensors now (``FlowPotential.stack_frozen`` without its structural checks)."""
+    norms = [m.normalizer for m in members]
+    loc = torch.stack([torch.cat([n.obs_loc, n.act_loc], -1) for n in norms]).unsqueeze(1)
+    inv_scale = 1 / torch.stack([torch.cat([n.obs_scale, n.act_scale], -1)
+                                 for n in norms]).unsqueeze(1)
+    transforms = []
+    for i in range(len(members[0].flow.transform.transforms)):
+        layers = stack_frozen_layers([m.flow.transform.transforms[i].hyper for m in members])
+        w, b = layers[-1]  # the MADE interleaves (shift_j, a_j): make them two halves
+        d = w.shape[-1] // 2
+        order = torch.cat([torch.arange(0, 2 * d, 2), torch.arange(1, 2 * d, 2)])
+        layers[-1] = (w[..., order].contiguous(), b[..., order].contiguous())
+        transforms.append(layers)
+    form = {"transforms": transforms, "inv_log_slope": INV_LOG_SLOPE,
+            "log_offset": torch.stack([m.log_offset for m in members]).view(-1, 1)}
+    return loc, inv_scale, form
 
 
 def member_wise(member: FlowPotential, x: torch.Tensor) -> torch.Tensor:
     """Φ/k of one frozen flow at the normalised ``x [N, D]`` from its own weights."""
-    inv_log_slope = 1 / abs(math.log(_zuko_slope()))
+    inv_log_slope = INV_LOG_SLOPE
     z, d, log_scales = x, x.shape[-1], None
     for transform in member.flow.transform.transforms:
         h = z
@@ -81,11 +106,14 @@ def main() -> None:
     ensemble.fit(demos, epochs=2, progress=False)
     ensemble.requires_grad_(False).eval()
     members = list(ensemble.members)
-    stacked = FusedPotential.build(members)
-    assert stacked is not None, "the default members should be fusable"
+    assert FusedPotential.build(members) is not None, "the default members should be fusable"
+
+    clip = members[0].normalizer.clip
 
     def rebuilt(o, a):
-        return FusedPotential(members)._evaluate(o, a)
+        loc, inv_scale, form = stacked_form(members)
+        x = ((torch.cat([o, a], -1) - loc) * inv_scale).clamp_(-clip, clip)
+        return members[0].stacked_raw(form, x, run_frozen_layers)
 
     forms = {
         "cached": lambda o, a: fused_raw(ensemble, members, o, a),
