@@ -55,6 +55,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     fig, axes = plt.subplots(2, len(args.panel), figsize=(6.5 * len(args.panel), 7),
                              squeeze=False, sharex="col")
+    # one colour per method label across the panels, so the one legend fits them all
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colours: dict[str, str] = {}
+    lines: dict[str, object] = {}
     for col, (title, *methods) in enumerate(args.panel):
         print(f"## {title}")
         for spec in methods:
@@ -64,10 +68,11 @@ def main(argv: list[str] | None = None) -> None:
                 print(f"{label}: no runs")
                 continue
             steps = [s / 1000 for s in runs[0]["step"]]
+            colour = colours.setdefault(label, cycle[len(colours) % len(cycle)])
             for row, key in enumerate(("eval_success", "eval_return")):
                 mean, low, high = band([r[key] for r in runs])
-                line, = axes[row][col].plot(steps, mean, label=label)
-                axes[row][col].fill_between(steps, low, high, color=line.get_color(), alpha=0.15)
+                lines[label], = axes[row][col].plot(steps, mean, color=colour, label=label)
+                axes[row][col].fill_between(steps, low, high, color=colour, alpha=0.15)
             finals = [(r["eval_success"][-1], r["eval_return"][-1]) for r in runs]
             over = statistics.mean(statistics.mean(r["eval_success"]) for r in runs)
             print(f"{label}: {len(runs)} seeds, final success {statistics.mean(f[0] for f in finals):.2f}, "
@@ -78,8 +83,8 @@ def main(argv: list[str] | None = None) -> None:
         axes[0][col].set_ylim(-0.05, 1.05)
         axes[1][col].set_ylabel("eval return")
         axes[1][col].set_xlabel("env steps (k)")
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8)
+    fig.legend(list(lines.values()), list(lines), loc="lower center", ncol=min(len(lines), 6),
+               fontsize=8)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(args.out, dpi=110)
     print(f"wrote {args.out}")
